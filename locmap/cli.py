@@ -1,0 +1,224 @@
+"""The ``locmap`` command: a thin layer over the library's typed functions.
+
+User errors (:class:`~locmap.errors.LocmapError`) print one line on stderr and exit with
+code 2; anything else is a bug and keeps its traceback.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from collections.abc import Sequence
+
+from locmap.errors import ConfigError, LocmapError, NotAvailableError
+
+__all__ = ["build_parser", "main"]
+
+# subcommand -> the issue/package that builds it, for the "not built yet" message
+_PENDING = {
+    "worlds": "the pybullet simulation (locmap.sim)",
+    "map": "the mapping stack (mapping)",
+    "collect": "traversability trial collection (traversability.collect)",
+    "strips": "traversability strips (traversability.strips)",
+    "train": "the traversability models (traversability.train)",
+    "baselines": "the traversability baselines (traversability.baselines)",
+    "study": "the study pipeline (locmap.pipeline)",
+}
+
+
+def _parse_params(items: Sequence[str] | None) -> dict:
+    from locmap.config import parse_override
+
+    params: dict = {}
+    for item in items or ():
+        key, value = parse_override(item)
+        if "." in key:
+            raise ConfigError(f"--param {item!r}: localizer parameters are plain names")
+        params[key] = value
+    return params
+
+
+def _cmd_localizers(args: argparse.Namespace) -> int:
+    from locmap.localization import available_localizers, localizer_info
+
+    infos = [localizer_info(n) for n in available_localizers()]
+    if args.json:
+        print(json.dumps(infos, indent=2, default=str))
+        return 0
+    width = max(len(i["name"]) for i in infos)
+    for info in infos:
+        print(f"{info['name']:<{width}}  {info['summary']}")
+        if args.verbose and info["params"]:
+            for k, v in info["params"].items():
+                print(f"{'':<{width}}    {k} = {v!r}")
+    return 0
+
+
+def _cmd_localize(args: argparse.Namespace) -> int:
+    from locmap.localization import make_localizer, run_localizer
+    from locmap.metrics import ate
+    from locmap.sensorlog import read_sensorlog
+    from locmap.trajectory import write_tum
+
+    log = read_sensorlog(args.log, frames=False)
+    params = _parse_params(args.param)
+    localizer = make_localizer(args.localizer, log=log, **params)
+    traj, covs = run_localizer(log, localizer, seed=args.seed)
+    header = f"locmap localize --localizer {args.localizer} --log {args.log} seed={args.seed}"
+    out = write_tum(args.out, traj, header=header)
+    if args.cov_out:
+        import numpy as np
+
+        from locmap._io import atomic_path
+
+        with atomic_path(args.cov_out, suffix=".npy") as tmp:
+            np.save(tmp, covs, allow_pickle=False)
+    result = ate(traj, log.truth_trajectory())
+    summary = {
+        "localizer": args.localizer,
+        "steps": len(traj),
+        "ate_rmse_m": result.translation.rmse,
+        "ate_max_m": result.translation.max,
+        "yaw_rmse_rad": result.yaw.rmse,
+        "out": str(out),
+    }
+    if args.json:
+        print(json.dumps(summary))
+    else:
+        print(
+            f"{args.localizer}: {len(traj)} poses -> {out}; "
+            f"ATE RMSE {result.translation.rmse:.4f} m "
+            f"(max {result.translation.max:.4f} m), yaw RMSE {result.yaw.rmse:.4f} rad"
+        )
+    return 0
+
+
+def _cmd_simulate(args: argparse.Namespace) -> int:
+    from locmap.sensorlog import write_sensorlog
+    from locmap.testing import make_synthetic_log
+
+    if args.world != "synthetic-loop":
+        raise NotAvailableError(
+            f"world {args.world!r}: the pybullet simulation is not built yet; "
+            "only the synthetic test world 'synthetic-loop' is available"
+        )
+    log = make_synthetic_log(seed=args.seed, n_steps=args.steps)
+    out = write_sensorlog(args.out, log)
+    print(
+        f"synthetic-loop: {log.n_steps} steps, {len(log.landmarks)} landmark observations -> {out}"
+    )
+    return 0
+
+
+def _cmd_demo(args: argparse.Namespace) -> int:
+    from locmap.pipeline import format_table, run_demo
+
+    result = run_demo(args.out, seed=args.seed, progress=None)
+    print(format_table(result["rows"]))
+    print(f"\noutputs in {result['out_dir']} (plot: {result['plot']})")
+    return 0
+
+
+def _cmd_bench(args: argparse.Namespace) -> int:
+    from locmap.pipeline import bench_localize
+
+    if args.what != "localize":
+        raise NotAvailableError(f"bench {args.what!r} is not built yet; available: localize")
+    for row in bench_localize(args.log, args.localizer or None, repeats=args.repeats):
+        print(json.dumps(row))
+    return 0
+
+
+def _pending(name: str):
+    def run(args: argparse.Namespace) -> int:
+        raise NotAvailableError(f"'locmap {name}' needs {_PENDING[name]}, which is not built yet")
+
+    return run
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The argument parser of the ``locmap`` command."""
+    from locmap import __version__
+
+    parser = argparse.ArgumentParser(
+        prog="locmap",
+        description="Localization error -> map error -> traversability: a research framework.",
+    )
+    parser.add_argument("--version", action="version", version=f"locmap {__version__}")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    sub.required = True
+
+    p = sub.add_parser("demo", help="run the demo study and print its table")
+    p.add_argument("--out", default="results/demo", help="output folder (default: results/demo)")
+    p.add_argument("--seed", type=int, default=0)
+    p.set_defaults(func=_cmd_demo)
+
+    p = sub.add_parser("localizers", help="list the registered localizers")
+    p.add_argument("-v", "--verbose", action="store_true", help="show parameters and defaults")
+    p.add_argument("--json", action="store_true", help="print JSON")
+    p.set_defaults(func=_cmd_localizers)
+
+    p = sub.add_parser(
+        "localize",
+        help="run a localizer over a SensorLog, write a TUM trajectory, print its ATE",
+        description="Run a localizer over a SensorLog (HDF5) and write its trajectory as a "
+        "TUM file. Example: locmap localize --log run.h5 --localizer perturbed-truth "
+        "--param drift_xy_per_m=0.05 --out traj.tum",
+    )
+    p.add_argument("--log", required=True, help="SensorLog HDF5 file")
+    p.add_argument("--localizer", required=True, help="registered name (see `locmap localizers`)")
+    p.add_argument("--out", required=True, help="TUM trajectory to write")
+    p.add_argument("--param", action="append", metavar="KEY=VALUE", help="localizer parameter")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--cov-out", help="also write the (N, 3, 3) covariances as .npy")
+    p.add_argument("--json", action="store_true", help="print the summary as JSON")
+    p.set_defaults(func=_cmd_localize)
+
+    p = sub.add_parser(
+        "simulate",
+        help="write an exploration SensorLog",
+        description="Write an exploration SensorLog. Until the pybullet worlds exist, only "
+        "the synthetic test world is available: "
+        "locmap simulate --world synthetic-loop --out run.h5",
+    )
+    p.add_argument("--world", required=True, help="world id, e.g. synthetic-loop")
+    p.add_argument("--out", required=True, help="SensorLog HDF5 file to write")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--steps", type=int, default=600, help="number of steps (synthetic world)")
+    p.set_defaults(func=_cmd_simulate)
+
+    p = sub.add_parser(
+        "bench",
+        help="benchmarks; prints one JSON object per line",
+        description="Benchmarks. Example: locmap bench localize --log run.h5",
+    )
+    p.add_argument("what", choices=["localize"], help="what to benchmark")
+    p.add_argument("--log", help="SensorLog HDF5 file (default: the synthetic loop log)")
+    p.add_argument("--localizer", action="append", help="name (repeatable; default: all)")
+    p.add_argument("--repeats", type=int, default=3)
+    p.set_defaults(func=_cmd_bench)
+
+    for name, what in _PENDING.items():
+        p = sub.add_parser(name, help=f"(not built yet: needs {what})", add_help=True)
+        p.add_argument("args", nargs=argparse.REMAINDER, help=argparse.SUPPRESS)
+        p.set_defaults(func=_pending(name))
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of the ``locmap`` console script; returns the exit code."""
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return int(args.func(args) or 0)
+    except LocmapError as exc:
+        print(f"locmap {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("locmap: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

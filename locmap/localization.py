@@ -1,0 +1,409 @@
+"""The plug-in point: the Localizer protocol, its inputs and outputs, and its registry.
+
+A localizer turns a :class:`~locmap.sensorlog.SensorLog`, one :class:`LogStep` at a time,
+into :class:`PoseEstimate` objects: planar poses ``x, y, yaw`` with a 3x3 covariance.
+:func:`run_localizer` drives one over a whole log and returns a
+:class:`~locmap.trajectory.Trajectory` and the covariances.
+
+Localizers are found by name in a registry. Packages register through the entry-point
+group ``locmap.localizers`` in their ``pyproject.toml`` (``name = "module:factory"``), so a
+third party adds one without touching this tree; entry points are loaded lazily, on the
+first lookup that needs them.
+"""
+
+from __future__ import annotations
+
+import difflib
+import importlib.metadata
+import inspect
+import sys
+import threading
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Protocol, runtime_checkable
+
+import numpy as np
+from tqdm import tqdm
+
+from locmap.errors import ConfigError, InputError, UnknownNameError
+from locmap.geometry import quat_from_rpy, se3_to_xyz_quat, wrap_angle
+from locmap.sensorlog import SensorLog
+from locmap.trajectory import Trajectory
+
+__all__ = [
+    "ENTRY_POINT_GROUP",
+    "Localizer",
+    "LogStep",
+    "PoseEstimate",
+    "available_localizers",
+    "initial_estimate",
+    "iter_steps",
+    "localizer_info",
+    "make_localizer",
+    "register",
+    "run_localizer",
+    "unregister",
+]
+
+ENTRY_POINT_GROUP = "locmap.localizers"
+
+#: Relative tolerance of the symmetry and positive semi-definiteness checks.
+_COV_RTOL = 1e-9
+
+
+@dataclass(frozen=True, eq=False)
+class LogStep:
+    """What a localizer may see at one step.
+
+    Attributes
+    ----------
+    index : int
+        Step number in the log.
+    t : float
+        Time in seconds.
+    odom : (3,) float64
+        Odometry increment ``dx, dy, dyaw`` since the previous step, in the previous base
+        frame (zero at step 0).
+    imu : (3,) float64
+        ``roll, pitch`` (rad) and ``yaw_rate`` (rad/s).
+    landmark_range_m, landmark_bearing_rad : (K,) float64
+        Observations at this step, bearing in the base frame.
+    landmark_id : (K,) int64
+        Identity, -1 when unknown.
+    rssi_dbm : (A,) float64 or None
+        Signal strength of each anchor, NaN = not heard.
+    truth_xyz : (3,) float64 or None
+    truth_quat_xyzw : (4,) float64 or None
+        The true pose, given only to localizers whose ``uses_truth`` is True.
+    """
+
+    index: int
+    t: float
+    odom: np.ndarray
+    imu: np.ndarray
+    landmark_range_m: np.ndarray
+    landmark_bearing_rad: np.ndarray
+    landmark_id: np.ndarray
+    rssi_dbm: np.ndarray | None = None
+    truth_xyz: np.ndarray | None = None
+    truth_quat_xyzw: np.ndarray | None = None
+
+    @property
+    def truth_se2(self) -> np.ndarray | None:
+        """The true planar pose ``(3,)`` or None."""
+        if self.truth_xyz is None or self.truth_quat_xyzw is None:
+            return None
+        from locmap.geometry import yaw_from_quat
+
+        return np.array([self.truth_xyz[0], self.truth_xyz[1], yaw_from_quat(self.truth_quat_xyzw)])
+
+
+def _check_cov(cov, name: str = "cov") -> np.ndarray:
+    P = np.array(cov, dtype=np.float64)
+    if P.shape != (3, 3):
+        raise InputError(f"{name}: expected shape (3, 3), got {P.shape}")
+    if not np.all(np.isfinite(P)):
+        raise InputError(f"{name}: non-finite entries")
+    scale = max(float(np.abs(P).max()), 1e-300)
+    if np.abs(P - P.T).max() > _COV_RTOL * scale + 1e-15:
+        raise InputError(f"{name}: not symmetric")
+    if np.linalg.eigvalsh(P).min() < -1e-9 * scale - 1e-15:
+        raise InputError(f"{name}: not positive semi-definite")
+    return P
+
+
+@dataclass(frozen=True, eq=False)
+class PoseEstimate:
+    """A planar pose estimate with its covariance.
+
+    Parameters
+    ----------
+    x, y : float
+        Metres, world frame.
+    yaw : float
+        Radians, wrapped to [-pi, pi).
+    cov : (3, 3) float64
+        Covariance of ``x, y, yaw``; checked symmetric positive semi-definite.
+    T_world_base : (4, 4) float64, optional
+        The full pose, when the localizer knows it (ground truth). Mapping otherwise lifts
+        the planar pose with the IMU's roll and pitch.
+    """
+
+    x: float
+    y: float
+    yaw: float
+    cov: np.ndarray
+    T_world_base: np.ndarray | None = None
+
+    def __post_init__(self) -> None:
+        for name in ("x", "y", "yaw"):
+            v = float(getattr(self, name))
+            if not np.isfinite(v):
+                raise InputError(f"PoseEstimate.{name}: not finite ({v})")
+            object.__setattr__(self, name, v)
+        object.__setattr__(self, "yaw", wrap_angle(self.yaw))
+        object.__setattr__(self, "cov", _check_cov(self.cov, "PoseEstimate.cov"))
+        if self.T_world_base is not None:
+            T = np.array(self.T_world_base, dtype=np.float64)
+            if T.shape != (4, 4) or not np.all(np.isfinite(T)):
+                raise InputError("PoseEstimate.T_world_base: expected a finite (4, 4) array")
+            object.__setattr__(self, "T_world_base", T)
+
+    @property
+    def se2(self) -> np.ndarray:
+        """``(3,)`` array ``x, y, yaw``."""
+        return np.array([self.x, self.y, self.yaw])
+
+    @classmethod
+    def from_se2(cls, pose, cov, T_world_base=None) -> PoseEstimate:
+        return cls(float(pose[0]), float(pose[1]), float(pose[2]), cov, T_world_base)
+
+
+@runtime_checkable
+class Localizer(Protocol):
+    """What every localizer provides (see DESIGN.md, 'The plug-in point')."""
+
+    name: str
+    uses_truth: bool
+
+    def reset(self, initial: PoseEstimate, *, seed: int | None = None) -> None:
+        """Start a run at ``initial``; the seed fixes every random draw of the run."""
+
+    def step(self, step: LogStep) -> PoseEstimate:
+        """Take one step's measurements and return the current estimate."""
+
+    def finalize(self) -> Trajectory | None:
+        """End the run: smoothers return the refined trajectory, filters None."""
+
+
+# ---------------------------------------------------------------------------------------
+# registry
+
+_registry: dict[str, Callable[..., Localizer]] = {}
+_entry_points_loaded = False
+_lock = threading.RLock()
+
+
+def register(name: str, factory: Callable[..., Localizer], *, overwrite: bool = False) -> None:
+    """Make ``factory(**params)`` available as ``make_localizer(name, **params)``.
+
+    Raises
+    ------
+    ConfigError
+        If ``name`` is taken by another factory and ``overwrite`` is False.
+    """
+    if not isinstance(name, str) or not name:
+        raise ConfigError(f"localizer name must be a non-empty string, got {name!r}")
+    if not callable(factory):
+        raise ConfigError(f"localizer {name!r}: factory {factory!r} is not callable")
+    with _lock:
+        old = _registry.get(name)
+        if old is not None and old is not factory and not overwrite:
+            raise ConfigError(f"localizer {name!r} is already registered (by {old!r})")
+        _registry[name] = factory
+
+
+def unregister(name: str) -> None:
+    """Remove ``name`` from the registry (for tests and plug-in development)."""
+    with _lock:
+        _registry.pop(name, None)
+
+
+def _load_entry_points() -> None:
+    global _entry_points_loaded
+    with _lock:
+        if _entry_points_loaded:
+            return
+        _entry_points_loaded = True
+        import locmap.localizers  # noqa: F401  (the core localizers register on import)
+
+        for ep in importlib.metadata.entry_points(group=ENTRY_POINT_GROUP):
+            if ep.name in _registry:
+                continue
+            try:
+                factory = ep.load()
+            except Exception as exc:  # a broken plug-in must not break the others
+                print(
+                    f"locmap: warning: cannot load localizer plug-in {ep.name!r} "
+                    f"({ep.value}): {exc}",
+                    file=sys.stderr,
+                )
+                continue
+            if ep.name not in _registry:
+                register(ep.name, factory)
+
+
+def available_localizers() -> list[str]:
+    """Sorted names of every registered localizer, plug-ins included."""
+    _load_entry_points()
+    return sorted(_registry)
+
+
+def _factory(name: str) -> Callable[..., Localizer]:
+    _load_entry_points()
+    try:
+        return _registry[name]
+    except KeyError:
+        close = difflib.get_close_matches(name, list(_registry), n=3)
+        hint = f"; did you mean {', '.join(map(repr, close))}?" if close else ""
+        raise UnknownNameError(
+            f"unknown localizer {name!r}{hint} (available: {', '.join(sorted(_registry))})"
+        ) from None
+
+
+def make_localizer(name: str, *, log: SensorLog | None = None, **params) -> Localizer:
+    """Build the localizer registered as ``name`` with its parameters.
+
+    Parameters
+    ----------
+    name : str
+    log : SensorLog, optional
+        The log the localizer will run on. By convention a factory parameter named
+        ``noise`` receives the log's :class:`~locmap.sensorlog.SensorNoise` unless
+        ``params`` sets it, so that filters use the noise model the log was made with.
+    **params
+        The localizer's own parameters.
+
+    Raises
+    ------
+    UnknownNameError
+        No such localizer (the message lists close matches).
+    ConfigError
+        A parameter the localizer does not take, or a value it rejects.
+    """
+    factory = _factory(name)
+    try:
+        sig = inspect.signature(factory)
+    except ValueError:  # no signature available (some builtins): let the call decide
+        sig = None
+    if sig is not None:
+        if log is not None and "noise" in sig.parameters and "noise" not in params:
+            params["noise"] = log.noise
+        try:
+            sig.bind(**params)
+        except TypeError as exc:
+            raise ConfigError(f"localizer {name!r}: {exc}") from None
+    return factory(**params)
+
+
+def localizer_info(name: str) -> dict:
+    """Name, one-line description and parameters (with defaults) of a localizer."""
+    factory = _factory(name)
+    doc = inspect.getdoc(factory) or ""
+    params = {}
+    try:
+        for p in inspect.signature(factory).parameters.values():
+            if p.kind in (p.VAR_KEYWORD, p.VAR_POSITIONAL):
+                continue
+            params[p.name] = None if p.default is inspect.Parameter.empty else p.default
+    except ValueError:
+        pass
+    return {"name": name, "summary": doc.split("\n", 1)[0], "params": params}
+
+
+# ---------------------------------------------------------------------------------------
+# running
+
+
+def iter_steps(log: SensorLog, *, with_truth: bool = False):
+    """Yield the :class:`LogStep` of every step of ``log``.
+
+    Truth is attached only when ``with_truth`` is True.
+    """
+    off = log.landmark_slices()
+    lm = log.landmarks
+    imu = np.column_stack([log.imu_rpy[:, 0], log.imu_rpy[:, 1], log.imu_gyro[:, 2]])
+    for i in range(log.n_steps):
+        a, b = off[i], off[i + 1]
+        yield LogStep(
+            index=i,
+            t=float(log.t[i]),
+            odom=log.odom_delta[i].copy(),
+            imu=imu[i].copy(),
+            landmark_range_m=lm.range_m[a:b].copy(),
+            landmark_bearing_rad=lm.bearing_rad[a:b].copy(),
+            landmark_id=lm.id[a:b].copy(),
+            rssi_dbm=None if log.rssi_dbm is None else log.rssi_dbm[i].copy(),
+            truth_xyz=log.truth_xyz[i].copy() if with_truth else None,
+            truth_quat_xyzw=log.truth_quat_xyzw[i].copy() if with_truth else None,
+        )
+
+
+def initial_estimate(log: SensorLog, cov=None) -> PoseEstimate:
+    """The known start pose of a run (step 0 of the truth), as every localizer is given it.
+
+    Parameters
+    ----------
+    log : SensorLog
+    cov : (3, 3) array_like, optional
+        Uncertainty of the start; zero by default (the map frame is anchored there).
+    """
+    from locmap.geometry import yaw_from_quat
+
+    yaw = yaw_from_quat(log.truth_quat_xyzw[0])
+    P = np.zeros((3, 3)) if cov is None else cov
+    return PoseEstimate(float(log.truth_xyz[0, 0]), float(log.truth_xyz[0, 1]), yaw, P)
+
+
+def run_localizer(
+    log: SensorLog,
+    localizer: Localizer,
+    *,
+    seed: int | None = None,
+    initial: PoseEstimate | None = None,
+    progress: bool | None = None,
+) -> tuple[Trajectory, np.ndarray]:
+    """Drive ``localizer`` over every step of ``log``.
+
+    Parameters
+    ----------
+    log : SensorLog
+    localizer : Localizer
+    seed : int, optional
+        Passed to ``reset``; the same seed gives the same result.
+    initial : PoseEstimate, optional
+        Start pose; :func:`initial_estimate` of the log by default.
+    progress : bool, optional
+        Show a tqdm bar; by default only when stderr is a terminal.
+
+    Returns
+    -------
+    trajectory : Trajectory
+        One pose per step at the log's timestamps. Planar estimates get z = 0 and the
+        IMU's roll and pitch; estimates with ``T_world_base`` keep their full pose. A
+        smoother's ``finalize`` result replaces the per-step poses.
+    covariances : (N, 3, 3) float64
+        The per-step covariances of ``x, y, yaw``.
+    """
+    if not isinstance(localizer, Localizer):
+        raise InputError(f"{localizer!r} does not implement the Localizer protocol")
+    n = log.n_steps
+    localizer.reset(initial if initial is not None else initial_estimate(log), seed=seed)
+    xyz = np.zeros((n, 3))
+    quat = np.zeros((n, 4))
+    covs = np.zeros((n, 3, 3))
+    show = sys.stderr.isatty() if progress is None else progress
+    steps = iter_steps(log, with_truth=bool(getattr(localizer, "uses_truth", False)))
+    name = getattr(localizer, "name", type(localizer).__name__)
+    for step in tqdm(steps, total=n, desc=f"localize {name}", disable=not show, leave=False):
+        est = localizer.step(step)
+        if not isinstance(est, PoseEstimate):
+            raise InputError(
+                f"localizer {name!r} returned {type(est).__name__}, not a PoseEstimate"
+            )
+        i = step.index
+        covs[i] = est.cov
+        if est.T_world_base is not None:
+            xyz[i], quat[i] = se3_to_xyz_quat(est.T_world_base)
+        else:
+            xyz[i] = (est.x, est.y, 0.0)
+            quat[i] = quat_from_rpy(step.imu[0], step.imu[1], est.yaw)
+    traj = Trajectory(log.t, xyz, quat)
+    refined = localizer.finalize()
+    if refined is not None:
+        if not isinstance(refined, Trajectory) or len(refined) != n:
+            raise InputError(
+                f"localizer {name!r}: finalize() must return a Trajectory of {n} poses"
+            )
+        traj = refined
+    return traj, covs

@@ -1,0 +1,162 @@
+"""The study pipeline.
+
+Until the full study (worlds x localizers x seeds -> maps -> traversability) lands, this
+module runs the core chain on the synthetic loop log: the three core localizers (perturbed
+truth at several drift levels) and their ATE / RPE, with TUM files and a trajectory plot.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import time
+from pathlib import Path
+
+import numpy as np
+from tqdm import tqdm
+
+from locmap.localization import available_localizers, make_localizer, run_localizer
+from locmap.metrics import ate, rpe
+from locmap.sensorlog import SensorLog, read_sensorlog, write_sensorlog
+from locmap.trajectory import write_tum
+
+__all__ = ["DEMO_LOCALIZERS", "bench_localize", "format_table", "run_demo"]
+
+#: (label, registered name, parameters) of the interim demo.
+DEMO_LOCALIZERS: tuple[tuple[str, str, dict], ...] = (
+    ("ground-truth", "ground-truth", {}),
+    ("dead-reckoning", "dead-reckoning", {}),
+    (
+        "perturbed-truth(0.01)",
+        "perturbed-truth",
+        {"drift_xy_per_m": 0.01, "drift_yaw_per_m": 0.001},
+    ),
+    (
+        "perturbed-truth(0.03)",
+        "perturbed-truth",
+        {"drift_xy_per_m": 0.03, "drift_yaw_per_m": 0.003},
+    ),
+    ("perturbed-truth(0.10)", "perturbed-truth", {"drift_xy_per_m": 0.10, "drift_yaw_per_m": 0.01}),
+)
+
+
+def run_demo(
+    out_dir: str | os.PathLike = "results/demo",
+    *,
+    seed: int = 0,
+    n_steps: int = 600,
+    progress: bool | None = None,
+) -> dict:
+    """Localize the synthetic loop log with the core localizers and score them.
+
+    Writes ``log.h5``, one ``<label>.tum`` per localizer, ``table.json`` and
+    ``trajectories.png`` into ``out_dir``.
+
+    Returns
+    -------
+    dict
+        ``rows`` (one dict per localizer), ``out_dir``, ``plot``.
+    """
+    from locmap.plots import plot_trajectories
+    from locmap.testing import make_synthetic_log
+
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    log = make_synthetic_log(seed=seed, n_steps=n_steps)
+    write_sensorlog(out / "log.h5", log)
+    truth = log.truth_trajectory()
+    rows, trajs = [], {}
+    show = None if progress is None else progress
+    for label, name, params in tqdm(DEMO_LOCALIZERS, desc="demo", disable=not _tty(show)):
+        loc = make_localizer(name, log=log, **params)
+        t0 = time.perf_counter()
+        traj, _ = run_localizer(log, loc, seed=seed, progress=False)
+        elapsed = time.perf_counter() - t0
+        write_tum(out / f"{label}.tum", traj, header=f"{name} {json.dumps(params)} seed={seed}")
+        a = ate(traj, truth)
+        r = rpe(traj, truth, delta=5.0, delta_unit="m")
+        rows.append(
+            {
+                "localizer": label,
+                "ate_rmse_m": a.translation.rmse,
+                "ate_max_m": a.translation.max,
+                "yaw_rmse_rad": a.yaw.rmse,
+                "rpe_5m_m": r.translation.rmse,
+                "ms_per_step": 1e3 * elapsed / log.n_steps,
+            }
+        )
+        trajs[label] = traj
+    plot = plot_trajectories(
+        out / "trajectories.png",
+        truth,
+        {k: v for k, v in trajs.items() if k != "ground-truth"},
+        landmarks=log.world_landmarks,
+        title=f"synthetic loop, {log.n_steps} steps, seed {seed}",
+    )
+    from locmap._io import atomic_write_text
+
+    atomic_write_text(out / "table.json", json.dumps(rows, indent=2))
+    return {"rows": rows, "out_dir": str(out), "plot": str(plot)}
+
+
+def _tty(flag: bool | None) -> bool:
+    import sys
+
+    return sys.stderr.isatty() if flag is None else flag
+
+
+def format_table(rows: list[dict]) -> str:
+    """A Markdown table of result rows (floats with 4 significant digits)."""
+    if not rows:
+        return "(no results)"
+    cols = list(rows[0])
+
+    def fmt(v):
+        return f"{v:.4g}" if isinstance(v, float) else str(v)
+
+    lines = ["| " + " | ".join(cols) + " |", "|" + "|".join("---" for _ in cols) + "|"]
+    lines += ["| " + " | ".join(fmt(r[c]) for c in cols) + " |" for r in rows]
+    return "\n".join(lines)
+
+
+def bench_localize(
+    log: str | os.PathLike | SensorLog | None,
+    names: list[str] | None = None,
+    *,
+    repeats: int = 3,
+    seed: int = 0,
+) -> list[dict]:
+    """Time each localizer over a log: best-of-``repeats`` milliseconds per step and ATE.
+
+    Parameters
+    ----------
+    log : path, SensorLog or None
+        None uses the synthetic loop log (600 steps).
+    names : list of str, optional
+        Registered names; all by default.
+    """
+    if log is None:
+        from locmap.testing import make_synthetic_log
+
+        log = make_synthetic_log(seed=seed, n_steps=600)
+    elif not isinstance(log, SensorLog):
+        log = read_sensorlog(log, frames=False)
+    truth = log.truth_trajectory()
+    rows = []
+    for name in names or available_localizers():
+        loc = make_localizer(name, log=log)
+        times = []
+        for _ in range(max(1, repeats)):
+            t0 = time.perf_counter()
+            traj, _ = run_localizer(log, loc, seed=seed, progress=False)
+            times.append(time.perf_counter() - t0)
+        rows.append(
+            {
+                "bench": "localize",
+                "localizer": name,
+                "steps": log.n_steps,
+                "ms_per_step": 1e3 * float(np.min(times)) / log.n_steps,
+                "ate_rmse_m": ate(traj, truth).translation.rmse,
+            }
+        )
+    return rows

@@ -1,0 +1,161 @@
+import h5py
+import numpy as np
+import pytest
+
+from locmap.errors import DatasetFormatError, InputError
+from locmap.sensorlog import (
+    FORMAT_VERSION,
+    DepthFrames,
+    SensorLog,
+    SensorNoise,
+    read_sensorlog,
+    write_sensorlog,
+)
+from locmap.testing import make_synthetic_log
+
+
+def _with_frames(log):
+    rng = np.random.default_rng(0)
+    log.frames = DepthFrames(
+        step=np.array([0, 5, 9]),
+        depth_mm=rng.integers(0, 8000, size=(3, 12, 16)).astype(np.uint16),
+        K=np.array([[10.0, 0, 8], [0, 10.0, 6], [0, 0, 1]]),
+        T_base_cam=np.eye(4),
+    )
+    log.validate()
+    return log
+
+
+def _assert_same(a: SensorLog, b: SensorLog):
+    for name in (
+        "t",
+        "truth_xyz",
+        "truth_quat_xyzw",
+        "odom_delta",
+        "imu_rpy",
+        "imu_gyro",
+        "world_landmarks",
+        "rssi_dbm",
+        "rssi_anchors",
+    ):
+        np.testing.assert_array_equal(getattr(a, name), getattr(b, name), err_msg=name)
+    for name in ("step", "range_m", "bearing_rad", "id"):
+        np.testing.assert_array_equal(getattr(a.landmarks, name), getattr(b.landmarks, name))
+    assert a.world_id == b.world_id and a.seed == b.seed and a.config == b.config
+    assert a.noise == b.noise
+
+
+def test_round_trip_bitwise(tmp_path):
+    log = _with_frames(make_synthetic_log(seed=4, n_steps=40))
+    path = write_sensorlog(tmp_path / "run.h5", log)
+    back = read_sensorlog(path)
+    _assert_same(log, back)
+    np.testing.assert_array_equal(back.frames.depth_mm, log.frames.depth_mm)
+    assert back.frames.depth_mm.dtype == np.uint16
+    np.testing.assert_array_equal(back.frames.K, log.frames.K)
+    light = read_sensorlog(path, frames=False)
+    assert len(light.frames) == 0
+    with h5py.File(path) as h5:
+        assert h5["meta"].attrs["format_version"] == FORMAT_VERSION
+        assert h5["frames/depth"].chunks == (1, 12, 16)
+        assert h5["truth/xyz"].compression == "gzip"
+
+
+def test_same_seed_same_bytes(tmp_path):
+    a = write_sensorlog(tmp_path / "a.h5", make_synthetic_log(seed=2, n_steps=30))
+    b = write_sensorlog(tmp_path / "b.h5", make_synthetic_log(seed=2, n_steps=30))
+    read_a, read_b = read_sensorlog(a), read_sensorlog(b)
+    _assert_same(read_a, read_b)
+    c = make_synthetic_log(seed=3, n_steps=30)
+    assert not np.array_equal(c.odom_delta, read_a.odom_delta)
+
+
+def test_no_seed_and_no_rssi(tmp_path):
+    log = make_synthetic_log(seed=None, n_steps=20, n_anchors=0)
+    log.seed = None
+    back = read_sensorlog(write_sensorlog(tmp_path / "x.h5", log))
+    assert back.seed is None and back.rssi_dbm is None and back.frames is None
+
+
+def test_truncated_file(tmp_path):
+    path = write_sensorlog(tmp_path / "run.h5", make_synthetic_log(seed=0, n_steps=50))
+    data = path.read_bytes()
+    (tmp_path / "cut.h5").write_bytes(data[: len(data) // 2])
+    with pytest.raises(DatasetFormatError, match="cut.h5"):
+        read_sensorlog(tmp_path / "cut.h5")
+    (tmp_path / "text.h5").write_text("hello")
+    with pytest.raises(DatasetFormatError, match="not a readable HDF5"):
+        read_sensorlog(tmp_path / "text.h5")
+    with pytest.raises(DatasetFormatError, match="no such file"):
+        read_sensorlog(tmp_path / "nope.h5")
+
+
+@pytest.mark.parametrize(
+    "mutate, field",
+    [
+        (lambda h5: h5["meta"].attrs.__setitem__("format_version", 99), "/meta@format_version"),
+        (lambda h5: h5["meta"].attrs.__delitem__("format_version"), "/meta@format_version"),
+        (lambda h5: h5.__delitem__("imu"), "/imu/rpy"),
+        (lambda h5: h5["landmarks"].__delitem__("bearing"), "/landmarks/bearing"),
+        (lambda h5: h5.__delitem__("meta"), "/meta"),
+        (lambda h5: h5["meta"].attrs.__setitem__("config", "{not json"), "/meta@config"),
+        (lambda h5: h5["meta"].attrs.__setitem__("noise", '{"bogus": 1}'), "/meta@noise"),
+    ],
+)
+def test_missing_or_wrong_parts_name_the_field(tmp_path, mutate, field):
+    path = write_sensorlog(tmp_path / "run.h5", make_synthetic_log(seed=0, n_steps=20))
+    with h5py.File(path, "a") as h5:
+        mutate(h5)
+    with pytest.raises(DatasetFormatError) as exc:
+        read_sensorlog(path)
+    assert exc.value.field == field and "run.h5" in str(exc.value)
+
+
+def test_inconsistent_shapes_on_disk(tmp_path):
+    path = write_sensorlog(tmp_path / "run.h5", make_synthetic_log(seed=0, n_steps=20))
+    with h5py.File(path, "a") as h5:
+        del h5["odom/delta"]
+        h5["odom/delta"] = np.zeros((19, 3))
+    with pytest.raises(DatasetFormatError) as exc:
+        read_sensorlog(path)
+    assert exc.value.field == "/odom/delta" and "(20, 3)" in str(exc.value)
+
+
+def test_validation_in_memory():
+    log = make_synthetic_log(seed=0, n_steps=20)
+    with pytest.raises(InputError, match="odom_delta"):
+        SensorLog(
+            log.t, log.truth_xyz, log.truth_quat_xyzw, log.odom_delta[:5], log.imu_rpy, log.imu_gyro
+        )
+    bad = log.truth_xyz.copy()
+    bad[3, 1] = np.nan
+    with pytest.raises(InputError, match="row 3"):
+        SensorLog(log.t, bad, log.truth_quat_xyzw, log.odom_delta, log.imu_rpy, log.imu_gyro)
+    log.landmarks.range_m[0] = -1.0
+    with pytest.raises(InputError, match="ranges"):
+        log.validate()
+    with pytest.raises(InputError, match="SensorNoise"):
+        SensorNoise(odom_xy_per_m=-1)
+
+
+def test_failed_write_keeps_the_old_file(tmp_path):
+    path = write_sensorlog(tmp_path / "run.h5", make_synthetic_log(seed=0, n_steps=20))
+    before = path.read_bytes()
+    log = make_synthetic_log(seed=1, n_steps=20)
+    log.imu_rpy = log.imu_rpy[:3]  # invalid: the write must refuse before touching the file
+    with pytest.raises(InputError):
+        write_sensorlog(path, log)
+    assert path.read_bytes() == before
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["run.h5"]
+
+
+def test_odometry_noise_model():
+    n = SensorNoise(
+        odom_xy_per_m=0.1,
+        odom_yaw_per_rad=0.2,
+        odom_yaw_per_m=0.0,
+        odom_floor_m=0.0,
+        odom_floor_rad=0.0,
+    )
+    np.testing.assert_allclose(n.odom_std([3.0, 4.0, -0.5]), [0.5, 0.5, 0.1])
+    np.testing.assert_allclose(np.diag(n.odom_cov([3.0, 4.0, -0.5])), [0.25, 0.25, 0.01])
