@@ -59,9 +59,11 @@ def _cmd_localize(args: argparse.Namespace) -> int:
     from locmap.localization import make_localizer, run_localizer
     from locmap.metrics import ate
     from locmap.sensorlog import read_sensorlog
-    from locmap.trajectory import write_tum
+    from locmap.trajectory import read_tum, write_tum
 
     log = read_sensorlog(args.log, frames=False)
+    # read the reference before any work, so that a bad file fails fast and writes nothing
+    reference = read_tum(args.reference) if args.reference else log.truth_trajectory()
     params = _parse_params(args.param)
     localizer = make_localizer(args.localizer, log=log, **params)
     traj, covs = run_localizer(log, localizer, seed=args.seed)
@@ -74,10 +76,11 @@ def _cmd_localize(args: argparse.Namespace) -> int:
 
         with atomic_path(args.cov_out, suffix=".npy") as tmp:
             np.save(tmp, covs, allow_pickle=False)
-    result = ate(traj, log.truth_trajectory())
+    result = ate(traj, reference, max_dt=args.max_dt)
     summary = {
         "localizer": args.localizer,
         "steps": len(traj),
+        "reference": args.reference or "log truth",
         "ate_rmse_m": result.translation.rmse,
         "ate_max_m": result.translation.max,
         "yaw_rmse_rad": result.yaw.rmse,
@@ -172,6 +175,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--param", action="append", metavar="KEY=VALUE", help="localizer parameter")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--cov-out", help="also write the (N, 3, 3) covariances as .npy")
+    p.add_argument("--reference", help="TUM trajectory to score against (default: the log's truth)")
+    p.add_argument(
+        "--max-dt", type=float, default=0.01, help="timestamp matching tolerance in s (0.01)"
+    )
     p.add_argument("--json", action="store_true", help="print the summary as JSON")
     p.set_defaults(func=_cmd_localize)
 
