@@ -15,16 +15,46 @@ from locmap.errors import ConfigError, LocmapError, NotAvailableError
 
 __all__ = ["build_parser", "main"]
 
-# subcommand -> the issue/package that builds it, for the "not built yet" message
-_PENDING = {
-    "worlds": "the pybullet simulation (locmap.sim)",
-    "map": "the mapping stack (mapping)",
-    "collect": "traversability trial collection (traversability.collect)",
-    "strips": "traversability strips (traversability.strips)",
-    "train": "the traversability models (traversability.train)",
-    "baselines": "the traversability baselines (traversability.baselines)",
-    "study": "the study pipeline (locmap.pipeline)",
+# Subcommands that a domain package provides: command -> (module, what it needs). The module
+# defines ``configure_<command>(parser) -> handler`` (command with '-' as '_'): it adds its
+# arguments to ``parser`` and returns ``handler(args) -> int``. The module must be cheap to
+# import (heavy imports go inside the handler). While a module does not exist the command
+# exits 2 with one line saying what is missing.
+_PROVIDED = {
+    "worlds": ("locmap.sim.cli", "the pybullet simulation (locmap.sim)"),
+    "simulate": ("locmap.sim.cli", "the pybullet simulation (locmap.sim)"),
+    "map": ("mapping.cli", "the mapping stack (mapping)"),
+    "collect": ("traversability.cli", "traversability trial collection (traversability.collect)"),
+    "strips": ("traversability.cli", "traversability strips (traversability.strips)"),
+    "train": ("traversability.cli", "the traversability models (traversability.train)"),
+    "baselines": ("traversability.cli", "the traversability baselines (traversability.baselines)"),
+    "study": ("locmap.study_cli", "the study pipeline (locmap.pipeline)"),
 }
+
+# ``locmap bench WHAT``: WHAT -> (module, what it needs); the module defines
+# ``configure_bench_<what>(parser) -> handler``.
+_BENCH_PROVIDED = {
+    "slam": ("slam.cli", "the SLAM localizers (slam)"),
+    "rssi": ("rssi.cli", "the RSSI networks (rssi)"),
+    "mapping": ("mapping.cli", "the mapping stack (mapping)"),
+    "sim": ("locmap.sim.cli", "the pybullet simulation (locmap.sim)"),
+}
+
+# kept for the tests and messages: commands whose provider is missing right now
+_PENDING: dict[str, str] = {}
+
+
+def _provider(module: str, func: str):
+    """``module.func`` or None while the module is not built (a bug inside it still raises)."""
+    import importlib
+
+    try:
+        mod = importlib.import_module(module)
+    except ModuleNotFoundError as exc:
+        if exc.name is not None and (module == exc.name or module.startswith(exc.name + ".")):
+            return None
+        raise
+    return getattr(mod, func, None)
 
 
 def _parse_params(items: Sequence[str] | None) -> dict:
@@ -123,21 +153,65 @@ def _cmd_demo(args: argparse.Namespace) -> int:
     return 0
 
 
-def _cmd_bench(args: argparse.Namespace) -> int:
+def _cmd_bench_localize(args: argparse.Namespace) -> int:
     from locmap.pipeline import bench_localize
 
-    if args.what != "localize":
-        raise NotAvailableError(f"bench {args.what!r} is not built yet; available: localize")
     for row in bench_localize(args.log, args.localizer or None, repeats=args.repeats):
         print(json.dumps(row))
     return 0
 
 
-def _pending(name: str):
+def _pending(name: str, what: str):
     def run(args: argparse.Namespace) -> int:
-        raise NotAvailableError(f"'locmap {name}' needs {_PENDING[name]}, which is not built yet")
+        raise NotAvailableError(f"'locmap {name}' needs {what}, which is not built yet")
 
     return run
+
+
+def _add_provided(sub, name: str, module: str, what: str, prefix: str = "") -> None:
+    """Add subcommand ``name`` from its provider module, or a 'not built yet' stub."""
+    configure = _provider(module, f"configure_{prefix}{name.replace('-', '_')}")
+    label = f"{prefix.replace('_', ' ')}{name}"
+    if configure is None:
+        p = sub.add_parser(name, help=f"(not built yet: needs {what})")
+        p.add_argument("args", nargs=argparse.REMAINDER, help=argparse.SUPPRESS)
+        p.set_defaults(func=_pending(label, what))
+        _PENDING[label] = what
+    else:
+        p = sub.add_parser(name, help=(configure.__doc__ or "").strip().split("\n")[0])
+        p.set_defaults(func=configure(p))
+
+
+def _add_synthetic_simulate(sub) -> None:
+    p = sub.add_parser(
+        "simulate",
+        help="write an exploration SensorLog",
+        description="Write an exploration SensorLog. Until the pybullet worlds exist, only "
+        "the synthetic test world is available: "
+        "locmap simulate --world synthetic-loop --out run.h5",
+    )
+    p.add_argument("--world", required=True, help="world id, e.g. synthetic-loop")
+    p.add_argument("--out", required=True, help="SensorLog HDF5 file to write")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--steps", type=int, default=600, help="number of steps (synthetic world)")
+    p.set_defaults(func=_cmd_simulate)
+
+
+def _add_bench(sub) -> None:
+    bench = sub.add_parser(
+        "bench",
+        help="benchmarks; each prints one JSON object per line",
+        description="Benchmarks. Example: locmap bench localize --log run.h5",
+    )
+    what = bench.add_subparsers(dest="what", metavar="WHAT")
+    what.required = True
+    p = what.add_parser("localize", help="time every localizer over a SensorLog")
+    p.add_argument("--log", help="SensorLog HDF5 file (default: the synthetic loop log)")
+    p.add_argument("--localizer", action="append", help="name (repeatable; default: all)")
+    p.add_argument("--repeats", type=int, default=3)
+    p.set_defaults(func=_cmd_bench_localize)
+    for name, (module, needs) in _BENCH_PROVIDED.items():
+        _add_provided(what, name, module, needs, prefix="bench_")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -151,6 +225,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--version", action="version", version=f"locmap {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     sub.required = True
+    _PENDING.clear()
 
     p = sub.add_parser("demo", help="run the demo study and print its table")
     p.add_argument("--out", default="results/demo", help="output folder (default: results/demo)")
@@ -182,34 +257,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--json", action="store_true", help="print the summary as JSON")
     p.set_defaults(func=_cmd_localize)
 
-    p = sub.add_parser(
-        "simulate",
-        help="write an exploration SensorLog",
-        description="Write an exploration SensorLog. Until the pybullet worlds exist, only "
-        "the synthetic test world is available: "
-        "locmap simulate --world synthetic-loop --out run.h5",
-    )
-    p.add_argument("--world", required=True, help="world id, e.g. synthetic-loop")
-    p.add_argument("--out", required=True, help="SensorLog HDF5 file to write")
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--steps", type=int, default=600, help="number of steps (synthetic world)")
-    p.set_defaults(func=_cmd_simulate)
-
-    p = sub.add_parser(
-        "bench",
-        help="benchmarks; prints one JSON object per line",
-        description="Benchmarks. Example: locmap bench localize --log run.h5",
-    )
-    p.add_argument("what", choices=["localize"], help="what to benchmark")
-    p.add_argument("--log", help="SensorLog HDF5 file (default: the synthetic loop log)")
-    p.add_argument("--localizer", action="append", help="name (repeatable; default: all)")
-    p.add_argument("--repeats", type=int, default=3)
-    p.set_defaults(func=_cmd_bench)
-
-    for name, what in _PENDING.items():
-        p = sub.add_parser(name, help=f"(not built yet: needs {what})", add_help=True)
-        p.add_argument("args", nargs=argparse.REMAINDER, help=argparse.SUPPRESS)
-        p.set_defaults(func=_pending(name))
+    _add_bench(sub)
+    if _provider(_PROVIDED["simulate"][0], "configure_simulate") is None:
+        _add_synthetic_simulate(sub)
+    for name, (module, what) in _PROVIDED.items():
+        if name not in sub.choices:
+            _add_provided(sub, name, module, what)
     return parser
 
 

@@ -44,9 +44,12 @@ def test_every_subcommand_has_help(capsys):
         assert "usage: locmap" in capsys.readouterr().out
 
 
+build_parser()  # fills _PENDING with the commands whose package is not built yet
+
+
 @pytest.mark.parametrize("name", sorted(_PENDING))
 def test_pending_commands_exit_2_with_one_line(name, capsys):
-    assert main([name]) == 2
+    assert main(name.split()) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "not built yet" in err[0]
 
