@@ -258,9 +258,11 @@ def make_localizer(name: str, *, log: SensorLog | None = None, **params) -> Loca
     ----------
     name : str
     log : SensorLog, optional
-        The log the localizer will run on. By convention a factory parameter named
-        ``noise`` receives the log's :class:`~locmap.sensorlog.SensorNoise` unless
-        ``params`` sets it, so that filters use the noise model the log was made with.
+        The log the localizer will run on. By convention, unless ``params`` sets them, a
+        factory parameter named ``noise`` receives the log's
+        :class:`~locmap.sensorlog.SensorNoise` (so that filters use the noise model the log
+        was made with), ``anchors`` the radio anchors ``(A, 3)`` and ``survey`` the
+        fingerprint survey as a tuple ``(xy (S, 2), rssi_dbm (S, A))`` (None when absent).
     **params
         The localizer's own parameters.
 
@@ -277,8 +279,15 @@ def make_localizer(name: str, *, log: SensorLog | None = None, **params) -> Loca
     except ValueError:  # no signature available (some builtins): let the call decide
         sig = None
     if sig is not None:
-        if log is not None and "noise" in sig.parameters and "noise" not in params:
-            params["noise"] = log.noise
+        if log is not None:
+            from_log = {
+                "noise": log.noise,
+                "anchors": log.rssi_anchors,
+                "survey": None if log.survey_xy is None else (log.survey_xy, log.survey_rssi_dbm),
+            }
+            for key, value in from_log.items():
+                if key in sig.parameters and key not in params:
+                    params[key] = value
         try:
             sig.bind(**params)
         except TypeError as exc:

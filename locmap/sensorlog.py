@@ -11,6 +11,8 @@ One file per run, laid out as DESIGN.md says::
     /rssi             values (N, A) dBm, NaN = not heard; anchors (A, 3)
     /frames           step (F,), depth (F, H, W) uint16 mm (0 = no return), K (3, 3),
                       T_base_cam (4, 4)                                   [optional group]
+    /survey           xy (S, 2), rssi (S, A) dBm: the world's RSSI fingerprint survey, true
+                      positions with readings, for training RSSI networks [optional group]
 
 All streams share the step index: row i of truth, odom, imu and rssi belongs to time t[i].
 Datasets are chunked and gzip-compressed; files are written atomically.
@@ -175,6 +177,10 @@ class SensorLog:
     rssi_anchors : (A, 3) float64
         Anchor positions.
     frames : DepthFrames or None
+    survey_xy : (S, 2) float64 or None
+        Positions of the RSSI fingerprint survey (a separate route through the world).
+    survey_rssi_dbm : (S, A) float64 or None
+        Readings of the ``A`` anchors at those positions, NaN = not heard.
     world_id : str
     seed : int or None
     config : dict
@@ -193,6 +199,8 @@ class SensorLog:
     rssi_dbm: np.ndarray | None = None
     rssi_anchors: np.ndarray | None = None
     frames: DepthFrames | None = None
+    survey_xy: np.ndarray | None = None
+    survey_rssi_dbm: np.ndarray | None = None
     world_id: str = ""
     seed: int | None = None
     config: dict = field(default_factory=dict)
@@ -288,6 +296,25 @@ class SensorLog:
             if np.any(np.isinf(self.rssi_dbm)):
                 fail("rssi_dbm", "infinite value (use NaN for 'not heard')")
 
+        if (self.survey_xy is None) != (self.survey_rssi_dbm is None):
+            fail("survey_xy", "survey_xy and survey_rssi_dbm must be given together")
+        if self.survey_xy is not None:
+            if self.rssi_anchors is None:
+                fail("survey_xy", "a survey needs rssi_anchors")
+            self.survey_xy = arr("survey_xy", self.survey_xy)
+            s_n = self.survey_xy.shape[0] if self.survey_xy.ndim == 2 else -1
+            if self.survey_xy.shape != (s_n, 2) or not np.all(np.isfinite(self.survey_xy)):
+                fail("survey_xy", f"expected finite (S, 2), got {self.survey_xy.shape}")
+            self.survey_rssi_dbm = arr("survey_rssi_dbm", self.survey_rssi_dbm)
+            a = self.rssi_anchors.shape[0]
+            if self.survey_rssi_dbm.shape != (s_n, a):
+                fail(
+                    "survey_rssi_dbm",
+                    f"expected shape ({s_n}, {a}), got {self.survey_rssi_dbm.shape}",
+                )
+            if np.any(np.isinf(self.survey_rssi_dbm)):
+                fail("survey_rssi_dbm", "infinite value (use NaN for 'not heard')")
+
         fr = self.frames
         if fr is not None:
             f_n = len(fr)
@@ -323,6 +350,8 @@ _H5_NAMES = {
     "world_landmarks": "/world/landmarks",
     "rssi_dbm": "/rssi/values",
     "rssi_anchors": "/rssi/anchors",
+    "survey_xy": "/survey/xy",
+    "survey_rssi_dbm": "/survey/rssi",
     "frames.depth": "/frames/depth",
     "frames.step": "/frames/step",
     "frames.K": "/frames/K",
@@ -379,6 +408,10 @@ def write_sensorlog(path: str | os.PathLike, log: SensorLog) -> Path:
             g = h5.create_group("rssi")
             _put(g, "values", log.rssi_dbm)
             _put(g, "anchors", log.rssi_anchors)
+        if log.survey_xy is not None:
+            g = h5.create_group("survey")
+            _put(g, "xy", log.survey_xy)
+            _put(g, "rssi", log.survey_rssi_dbm)
         if log.frames is not None:
             g = h5.create_group("frames")
             _put(g, "step", log.frames.step)
@@ -466,6 +499,10 @@ def read_sensorlog(path: str | os.PathLike, *, frames: bool = True) -> SensorLog
         if "rssi" in h5:
             rssi = _get(h5, "rssi/values", path)
             anchors = _get(h5, "rssi/anchors", path)
+        survey_xy = survey_rssi = None
+        if "survey" in h5:
+            survey_xy = _get(h5, "survey/xy", path)
+            survey_rssi = _get(h5, "survey/rssi", path)
         depth = None
         if "frames" in h5:
             step = _get(h5, "frames/step", path)
@@ -499,6 +536,8 @@ def read_sensorlog(path: str | os.PathLike, *, frames: bool = True) -> SensorLog
         log.rssi_dbm = rssi
         log.rssi_anchors = anchors
         log.frames = depth
+        log.survey_xy = survey_xy
+        log.survey_rssi_dbm = survey_rssi
         log.world_id = str(meta.attrs.get("world_id", ""))
         log.seed = int(meta.attrs["seed"]) if has_seed else None
         log.config = _json_attr(meta, "config", path)

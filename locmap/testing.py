@@ -58,7 +58,9 @@ def make_synthetic_log(
     n_landmarks : int
         Point landmarks scattered over a square around the loop.
     n_anchors : int
-        Radio anchors at 2 m height on a ring around the loop; 0 for no RSSI.
+        Radio anchors at 2 m height on a ring around the loop; 0 for no RSSI. With anchors
+        the log also holds a fingerprint survey on a 1 m grid (``survey_xy``,
+        ``survey_rssi_dbm``), drawn from the same log-distance model.
     max_range_m, fov_rad : float
         The landmark sensor sees landmarks within this range and field of view.
     known_association : bool
@@ -129,7 +131,7 @@ def make_synthetic_log(
         ids = li if known_association else np.full(si.size, -1)
     landmarks = LandmarkObservations(np.asarray(steps), ranges, bearings, np.asarray(ids))
 
-    rssi = anchors = None
+    rssi = anchors = survey_xy = survey_rssi = None
     if n_anchors:
         ang = np.linspace(0, 2 * np.pi, n_anchors, endpoint=False) + 0.3
         anchors = np.column_stack(
@@ -139,6 +141,14 @@ def make_synthetic_log(
         d = np.linalg.norm(pos[:, None, :] - anchors[None], axis=2)
         rssi = _log_distance_dbm(d) + gain * noise.rssi_db * rng.standard_normal(d.shape)
         rssi[rssi < -95.0] = np.nan  # receiver sensitivity: not heard
+        # fingerprint survey: a 1 m grid over the loop's square, ground height
+        g = np.arange(-half, half + 1e-9, 1.0)
+        gx, gy = np.meshgrid(g, g)
+        survey_xy = np.column_stack([gx.ravel(), gy.ravel()])
+        spos = np.column_stack([survey_xy, _terrain_z(survey_xy[:, 0], survey_xy[:, 1])])
+        sd = np.linalg.norm(spos[:, None, :] - anchors[None], axis=2)
+        survey_rssi = _log_distance_dbm(sd) + gain * noise.rssi_db * rng.standard_normal(sd.shape)
+        survey_rssi[survey_rssi < -95.0] = np.nan
 
     return SensorLog(
         t=t,
@@ -151,6 +161,8 @@ def make_synthetic_log(
         world_landmarks=world_lm,
         rssi_dbm=rssi,
         rssi_anchors=anchors,
+        survey_xy=survey_xy,
+        survey_rssi_dbm=survey_rssi,
         world_id="synthetic-loop",
         seed=seed,
         config={
@@ -199,6 +211,8 @@ def _scramble_truth(log: SensorLog, seed: int) -> SensorLog:
         world_landmarks=rng.uniform(-100, 100, size=log.world_landmarks.shape),
         rssi_dbm=log.rssi_dbm,
         rssi_anchors=log.rssi_anchors,
+        survey_xy=log.survey_xy,
+        survey_rssi_dbm=log.survey_rssi_dbm,
         frames=log.frames,
         world_id=log.world_id,
         seed=log.seed,

@@ -276,3 +276,22 @@ def test_check_localizer_catches_violations(short_log):
         check_localizer(DrawsAtInit, short_log)
     with pytest.raises(AssertionError, match="not a name"):
         check_localizer(3, short_log)
+
+
+def test_log_anchors_and_survey_reach_factories():
+    log = make_synthetic_log(seed=0, n_steps=10)
+    seen = {}
+
+    def factory(anchors=None, survey=None):
+        seen.update(anchors=anchors, survey=survey)
+        from locmap.localizers import DeadReckoning
+
+        return DeadReckoning()
+
+    register("needs-survey", factory)
+    try:
+        make_localizer("needs-survey", log=log)
+    finally:
+        unregister("needs-survey")
+    assert seen["anchors"] is log.rssi_anchors
+    assert seen["survey"][0] is log.survey_xy and seen["survey"][1] is log.survey_rssi_dbm

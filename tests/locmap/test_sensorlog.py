@@ -159,3 +159,14 @@ def test_odometry_noise_model():
     )
     np.testing.assert_allclose(n.odom_std([3.0, 4.0, -0.5]), [0.5, 0.5, 0.1])
     np.testing.assert_allclose(np.diag(n.odom_cov([3.0, 4.0, -0.5])), [0.25, 0.25, 0.01])
+
+
+def test_survey_round_trip_and_validation(tmp_path):
+    log = make_synthetic_log(seed=0, n_steps=20)
+    assert log.survey_xy.shape[1] == 2 and log.survey_rssi_dbm.shape[1] == log.rssi_anchors.shape[0]
+    back = read_sensorlog(write_sensorlog(tmp_path / "s.h5", log))
+    np.testing.assert_array_equal(back.survey_xy, log.survey_xy)
+    np.testing.assert_array_equal(back.survey_rssi_dbm, log.survey_rssi_dbm)
+    log.survey_rssi_dbm = log.survey_rssi_dbm[:, :2]
+    with pytest.raises(InputError, match="survey_rssi_dbm"):
+        log.validate()
