@@ -145,9 +145,15 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
 
 
 def _cmd_demo(args: argparse.Namespace) -> int:
-    from locmap.pipeline import format_table, run_demo
+    from locmap.config import from_dict, load_config, parse_override, replace
+    from locmap.pipeline import DemoConfig, format_table, run_demo
 
-    result = run_demo(args.out, seed=args.seed, progress=None)
+    config = load_config(args.config, DemoConfig) if args.config else from_dict(DemoConfig, {})
+    overrides = dict(parse_override(item) for item in args.set or ())
+    if args.seed is not None:
+        overrides["seed"] = args.seed
+    config = replace(config, **overrides) if overrides else config
+    result = run_demo(args.out, config, progress=None)
     print(format_table(result["rows"]))
     print(f"\noutputs in {result['out_dir']} (plot: {result['plot']})")
     return 0
@@ -229,7 +235,9 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("demo", help="run the demo study and print its table")
     p.add_argument("--out", default="results/demo", help="output folder (default: results/demo)")
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--config", help="TOML file (see data/configs/demo.toml); default: built in")
+    p.add_argument("--set", action="append", metavar="KEY=VALUE", help="override a config key")
+    p.add_argument("--seed", type=int, help="shorthand for --set seed=N")
     p.set_defaults(func=_cmd_demo)
 
     p = sub.add_parser("localizers", help="list the registered localizers")

@@ -10,6 +10,7 @@ from __future__ import annotations
 import json
 import os
 import time
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -20,68 +21,111 @@ from locmap.metrics import ate, rpe
 from locmap.sensorlog import SensorLog, read_sensorlog, write_sensorlog
 from locmap.trajectory import write_tum
 
-__all__ = ["DEMO_LOCALIZERS", "bench_localize", "format_table", "run_demo"]
+__all__ = [
+    "DEMO_LOCALIZERS",
+    "DemoConfig",
+    "LocalizerSpec",
+    "bench_localize",
+    "format_table",
+    "run_demo",
+]
 
-#: (label, registered name, parameters) of the interim demo.
-DEMO_LOCALIZERS: tuple[tuple[str, str, dict], ...] = (
-    ("ground-truth", "ground-truth", {}),
-    ("dead-reckoning", "dead-reckoning", {}),
-    (
+
+@dataclass(frozen=True)
+class LocalizerSpec:
+    """One localizer of a study: a label for tables, a registered name and its parameters."""
+
+    label: str
+    name: str
+    params: dict[str, float | int | str | bool] = field(default_factory=dict)
+
+
+#: The localizers of the interim demo.
+DEMO_LOCALIZERS: tuple[LocalizerSpec, ...] = (
+    LocalizerSpec("ground-truth", "ground-truth"),
+    LocalizerSpec("dead-reckoning", "dead-reckoning"),
+    LocalizerSpec(
         "perturbed-truth(0.01)",
         "perturbed-truth",
         {"drift_xy_per_m": 0.01, "drift_yaw_per_m": 0.001},
     ),
-    (
+    LocalizerSpec(
         "perturbed-truth(0.03)",
         "perturbed-truth",
         {"drift_xy_per_m": 0.03, "drift_yaw_per_m": 0.003},
     ),
-    ("perturbed-truth(0.10)", "perturbed-truth", {"drift_xy_per_m": 0.10, "drift_yaw_per_m": 0.01}),
+    LocalizerSpec(
+        "perturbed-truth(0.10)",
+        "perturbed-truth",
+        {"drift_xy_per_m": 0.10, "drift_yaw_per_m": 0.01},
+    ),
 )
+
+
+@dataclass(frozen=True)
+class DemoConfig:
+    """Configuration of the interim demo (TOML: ``seed``, ``n_steps``, ``[[localizers]]``)."""
+
+    seed: int = 0
+    n_steps: int = 600
+    localizers: tuple[LocalizerSpec, ...] = DEMO_LOCALIZERS
 
 
 def run_demo(
     out_dir: str | os.PathLike = "results/demo",
+    config: DemoConfig | None = None,
     *,
-    seed: int = 0,
-    n_steps: int = 600,
     progress: bool | None = None,
 ) -> dict:
-    """Localize the synthetic loop log with the core localizers and score them.
+    """Localize the synthetic loop log with the configured localizers and score them.
 
-    Writes ``log.h5``, one ``<label>.tum`` per localizer, ``table.json`` and
-    ``trajectories.png`` into ``out_dir``.
+    Writes ``log.h5``, one ``<label>.tum`` per localizer, ``table.json``,
+    ``trajectories.png`` and the resolved configuration ``config.resolved.toml`` into
+    ``out_dir``.
 
     Returns
     -------
     dict
         ``rows`` (one dict per localizer), ``out_dir``, ``plot``.
     """
+    from locmap.config import save_resolved_config
     from locmap.plots import plot_trajectories
     from locmap.testing import make_synthetic_log
 
+    config = config or DemoConfig()
+    seed = config.seed
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    log = make_synthetic_log(seed=seed, n_steps=n_steps)
+    # build every localizer first: a bad name or parameter fails before anything is written
+    log = make_synthetic_log(seed=seed, n_steps=config.n_steps)
+    built = [
+        (spec, make_localizer(spec.name, log=log, **spec.params)) for spec in config.localizers
+    ]
+    save_resolved_config(config, out)
     write_sensorlog(out / "log.h5", log)
     truth = log.truth_trajectory()
     rows, trajs = [], {}
     show = None if progress is None else progress
-    for label, name, params in tqdm(DEMO_LOCALIZERS, desc="demo", disable=not _tty(show)):
-        loc = make_localizer(name, log=log, **params)
+    for spec, loc in tqdm(built, desc="demo", disable=not _tty(show)):
+        label, name, params = spec.label, spec.name, spec.params
         t0 = time.perf_counter()
         traj, _ = run_localizer(log, loc, seed=seed, progress=False)
         elapsed = time.perf_counter() - t0
         write_tum(out / f"{label}.tum", traj, header=f"{name} {json.dumps(params)} seed={seed}")
         a = ate(traj, truth)
-        r = rpe(traj, truth, delta=5.0, delta_unit="m")
+        # RPE over 5 m of travel; a run shorter than that has none
+        rpe_5m = (
+            rpe(traj, truth, delta=5.0, delta_unit="m").translation.rmse
+            if truth.path_length() > 5.0
+            else float("nan")
+        )
         rows.append(
             {
                 "localizer": label,
                 "ate_rmse_m": a.translation.rmse,
                 "ate_max_m": a.translation.max,
                 "yaw_rmse_rad": a.yaw.rmse,
-                "rpe_5m_m": r.translation.rmse,
+                "rpe_5m_m": rpe_5m,
                 "ms_per_step": 1e3 * elapsed / log.n_steps,
             }
         )
