@@ -24,8 +24,11 @@ _PROVIDED = {
     "worlds": ("locmap.sim.cli", "the pybullet simulation (locmap.sim)"),
     "simulate": ("locmap.sim.cli", "the pybullet simulation (locmap.sim)"),
     "map": ("mapping.cli", "the mapping stack (mapping)"),
-    "collect": ("traversability.cli", "traversability trial collection (traversability.collect)"),
-    "strips": ("traversability.cli", "traversability strips (traversability.strips)"),
+    "collect": (
+        "traversability.data_cli",
+        "traversability trial collection (traversability.collect)",
+    ),
+    "strips": ("traversability.data_cli", "traversability strips (traversability.strips)"),
     "train": ("traversability.cli", "the traversability models (traversability.train)"),
     "baselines": ("traversability.cli", "the traversability baselines (traversability.baselines)"),
     "study": ("locmap.study_cli", "the study pipeline (locmap.pipeline)"),
