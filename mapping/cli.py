@@ -1,0 +1,212 @@
+"""``locmap map`` and ``locmap bench mapping`` (the CLI provider of the mapping stack).
+
+Cheap to import: everything heavy is imported inside the handlers.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+
+__all__ = ["configure_bench_mapping", "configure_map"]
+
+
+def configure_map(parser: argparse.ArgumentParser):
+    """build a height map from a SensorLog's depth frames and a localizer's poses"""
+    parser.description = (
+        "Build a height map from the depth frames of a SensorLog, placed with the poses of a "
+        "localizer (run here) or of a TUM trajectory. Prints coverage, points in and out of "
+        "the bounds, and the map error against a truth map. Example: locmap map --log run.h5 "
+        "--localizer perturbed-truth --param drift_xy_per_m=0.05 --resolution 0.05 "
+        "--backend grid --out map.npz --png map.png --truth truth.npz"
+    )
+    parser.add_argument("--log", required=True, help="SensorLog HDF5 file with /frames")
+    src = parser.add_mutually_exclusive_group(required=True)
+    src.add_argument("--localizer", help="registered localizer (see `locmap localizers`)")
+    src.add_argument("--traj", "--trajectory", dest="traj", help="TUM trajectory of the base")
+    parser.add_argument("--param", action="append", metavar="KEY=VALUE", help="localizer param")
+    parser.add_argument("--seed", type=int, default=0, help="localizer seed (0)")
+    parser.add_argument("--cov", help="(N, 3, 3) .npy covariances of the --traj poses")
+    parser.add_argument("--config", help="TOML file of MapConfig fields")
+    parser.add_argument(
+        "--set", action="append", metavar="KEY=VALUE", help="MapConfig field, e.g. voxel_size=0.02"
+    )
+    parser.add_argument("--resolution", type=float, help="cell size in metres (0.05)")
+    parser.add_argument("--backend", choices=("grid", "octree"), help="grid (default) or octree")
+    parser.add_argument(
+        "--bounds",
+        type=float,
+        nargs=4,
+        metavar=("XMIN", "XMAX", "YMIN", "YMAX"),
+        help="map area (default: the truth's extent, else the cameras' reach)",
+    )
+    parser.add_argument("--no-fill", action="store_true", help="do not fill holes")
+    parser.add_argument("--out", required=True, help="height map .npz to write")
+    parser.add_argument("--png", help="also write a colour PNG of the map")
+    parser.add_argument("--truth", help="truth height map .npz: print the map error against it")
+    parser.add_argument("--json", action="store_true", help="print the summary as JSON")
+    return _cmd_map
+
+
+def _load_config(args: argparse.Namespace):
+    from locmap.config import load_config, parse_override, replace
+    from locmap.errors import ConfigError
+    from mapping.build import MapConfig
+
+    cfg = load_config(args.config, MapConfig) if args.config else MapConfig()
+    overrides = dict(parse_override(item) for item in args.set or ())
+    if args.resolution is not None:
+        overrides["resolution"] = args.resolution
+    if args.backend is not None:
+        overrides["backend"] = args.backend
+    if args.bounds is not None:
+        overrides["bounds"] = list(args.bounds)
+    if args.no_fill:
+        overrides["fill"] = False
+    try:
+        return replace(cfg, **overrides) if overrides else cfg
+    except TypeError as exc:  # pragma: no cover - replace reports bad fields as ConfigError
+        raise ConfigError(str(exc)) from None
+
+
+def _params(items) -> dict:
+    """``--param key=value`` items as localizer keyword arguments (TOML values)."""
+    from locmap.config import parse_override
+    from locmap.errors import ConfigError
+
+    out = {}
+    for item in items or ():
+        key, value = parse_override(item)
+        if "." in key:
+            raise ConfigError(f"--param {item!r}: localizer parameters are plain names")
+        out[key] = value
+    return out
+
+
+def _read_covariances(path: str, n: int):
+    import numpy as np
+
+    from locmap.errors import DatasetFormatError
+
+    try:
+        covs = np.load(path, allow_pickle=False)
+    except FileNotFoundError:
+        raise DatasetFormatError("no such file", path=path) from None
+    except (OSError, ValueError) as exc:
+        raise DatasetFormatError(f"not a readable .npy array ({exc})", path=path) from None
+    if not isinstance(covs, np.ndarray) or covs.shape != (n, 3, 3):
+        shape = getattr(covs, "shape", None)
+        raise DatasetFormatError(f"expected shape ({n}, 3, 3), got {shape}", path=path)
+    return covs
+
+
+def _cmd_map(args: argparse.Namespace) -> int:
+    from locmap.errors import InputError
+    from locmap.heightmap import HeightMap
+    from locmap.localization import make_localizer, run_localizer
+    from locmap.sensorlog import read_sensorlog
+    from locmap.trajectory import read_tum
+    from mapping.build import build_map
+    from mapping.metrics import map_error
+
+    cfg = _load_config(args)
+    # read everything that can be wrong before any long work, so a bad file fails fast
+    truth = HeightMap.load(args.truth) if args.truth else None
+    if truth is not None and cfg.bounds is None:
+        from locmap.config import replace
+
+        cfg = replace(cfg, bounds=list(truth.extent))
+    log = read_sensorlog(args.log)
+    if log.frames is None or len(log.frames) == 0:
+        raise InputError(f"{args.log}: the log has no depth frames (/frames); nothing to map")
+    covs = None
+    if args.traj:
+        traj = read_tum(args.traj)
+        if args.cov:
+            covs = _read_covariances(args.cov, len(traj))
+        source = args.traj
+    else:
+        if args.cov:
+            raise InputError("--cov goes with --traj (a localizer gives its own covariances)")
+        localizer = make_localizer(args.localizer, log=log, **_params(args.param))
+        traj, covs = run_localizer(log, localizer, seed=args.seed)
+        source = args.localizer
+    result = build_map(log, traj, cfg, covariances=covs)
+    hm = result.height_map
+    hm.save(args.out)
+    if args.png:
+        hm.save_png(args.png, mode="color", title=f"{source} ({cfg.backend}, {cfg.resolution} m)")
+    st = result.stats
+    summary = {
+        "out": args.out,
+        "source": source,
+        "backend": cfg.backend,
+        "resolution": cfg.resolution,
+        "shape": list(hm.shape),
+        "bounds": list(st["bounds"]),
+        "frames_used": st["frames"],
+        "frames_total": st["frames_total"],
+        "frames_without_pose": st["frames_without_pose"],
+        "frames_empty": st["frames_empty"],
+        "points_in": st["points_in"],
+        "points_out_of_bounds": st["points_out_of_bounds"],
+        "points_invalid": st["points_invalid"],
+        "pixels_no_return": st["pixels_no_return"],
+        "coverage": st["coverage"],
+        "cells_filled": st["cells_filled"],
+        "lifted": st["lifted"],
+        "seconds": st["total_s"],
+    }
+    if truth is not None:
+        summary["error"] = map_error(hm, truth).as_dict()
+        summary["error_measured"] = map_error(hm, truth, include_filled=False).as_dict()
+    if args.json:
+        print(json.dumps(summary))
+        return 0
+    total = st["points_in"] + st["points_out_of_bounds"]
+    out_pct = 100.0 * st["points_out_of_bounds"] / total if total else 0.0
+    print(
+        f"map {hm.shape[0]} x {hm.shape[1]} cells of {cfg.resolution} m ({cfg.backend}) "
+        f"from {st['frames']} of {st['frames_total']} frames -> {args.out}"
+    )
+    print(
+        f"  coverage {100 * st['coverage']:.1f} % measured, {st['cells_filled']} cells filled; "
+        f"points in bounds {st['points_in']}, out of bounds {st['points_out_of_bounds']} "
+        f"({out_pct:.2f} %), invalid {st['points_invalid']}"
+    )
+    if st["frames_without_pose"]:
+        print(f"  {st['frames_without_pose']} frames had no pose within {cfg.max_dt} s: skipped")
+    if truth is not None:
+        e, m = summary["error"], summary["error_measured"]
+        print(
+            f"  error vs {args.truth}: RMSE {e['rmse']:.4f} m, bias {e['bias']:+.4f} m, "
+            f"p95 {e['p95_abs']:.4f} m (measured cells only: RMSE {m['rmse']:.4f} m)"
+        )
+    else:
+        print("  no --truth given: map error not computed")
+    return 0
+
+
+def configure_bench_mapping(parser: argparse.ArgumentParser):
+    """time the mapping backends, hole filling and map error against drift (JSON lines)"""
+    parser.description = (
+        "Benchmarks of the mapping stack, one JSON object per line: grid and octree points/s "
+        "(transform included), hole filling on a lunar-v0-sized map at 5 cm, peak memory, "
+        "and map RMSE against perturbed-truth drift on a synthetic terrain."
+    )
+    parser.add_argument("--quick", action="store_true", help="smaller sizes (a smoke run)")
+    parser.add_argument(
+        "--only",
+        action="append",
+        choices=("grid", "octree", "octree_tile", "fill", "drift"),
+        help="run only these parts (repeatable)",
+    )
+    return _cmd_bench
+
+
+def _cmd_bench(args: argparse.Namespace) -> int:
+    from mapping.bench import run_all
+
+    for row in run_all(quick=args.quick, only=args.only):
+        print(json.dumps(row), flush=True)
+    return 0
