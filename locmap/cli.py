@@ -158,7 +158,9 @@ def _cmd_demo(args: argparse.Namespace) -> int:
     config = replace(config, **overrides) if overrides else config
     result = run_demo(args.out, config, progress=None)
     print(format_table(result["rows"]))
-    print(f"\noutputs in {result['out_dir']} (plot: {result['plot']})")
+    print(f"\noutputs in {result['out_dir']}")
+    for name, path in result["plots"].items():
+        print(f"  {name}: {path}")
     return 0
 
 

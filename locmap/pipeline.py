@@ -69,6 +69,10 @@ class DemoConfig:
     seed: int = 0
     n_steps: int = 600
     localizers: tuple[LocalizerSpec, ...] = DEMO_LOCALIZERS
+    #: build a height map per localizer from rendered depth frames (the ATE -> map error link)
+    mapping: bool = True
+    frame_every: int = 5
+    map_resolution: float = 0.05
 
 
 def run_demo(
@@ -77,11 +81,14 @@ def run_demo(
     *,
     progress: bool | None = None,
 ) -> dict:
-    """Localize the synthetic loop log with the configured localizers and score them.
+    """Localize the synthetic loop log with the configured localizers, map, and score them.
 
-    Writes ``log.h5``, one ``<label>.tum`` per localizer, ``table.json``,
-    ``trajectories.png`` and the resolved configuration ``config.resolved.toml`` into
-    ``out_dir``.
+    The synthetic loop world (``locmap.testing``) gets 25 Gaussian bumps beside the path
+    and depth frames rendered from the true poses (``mapping.synthetic``); each localizer's
+    trajectory places those frames into a grid height map whose error against the analytic
+    truth is measured over the measured cells. Writes ``log.h5``, one ``<label>.tum`` (and
+    ``<label>.npz`` map) per localizer, ``table.json``, ``trajectories.png``,
+    ``map_error_vs_ate.png``, ``maps.png`` and ``config.resolved.toml`` into ``out_dir``.
 
     Returns
     -------
@@ -101,15 +108,29 @@ def run_demo(
     built = [
         (spec, make_localizer(spec.name, log=log, **spec.params)) for spec in config.localizers
     ]
+    terrain = truth_map = map_cfg = None
+    if config.mapping:
+        from mapping.build import MapConfig
+        from mapping.synthetic import AnalyticTerrain, attach_frames, default_camera, random_bumps
+
+        bumps = random_bumps(
+            np.random.default_rng(seed), 25, (-14, 14, -14, 14), avoid=log.truth_xyz[:, :2]
+        )
+        terrain = AnalyticTerrain(bumps=bumps)
+        K, T_bc = default_camera(160, 120)
+        log = attach_frames(log, terrain, every=config.frame_every, K=K, T_base_cam=T_bc)
+        bounds = (-14.0, 14.0, -16.0, 12.0)
+        truth_map = terrain.height_map(bounds, config.map_resolution)
+        map_cfg = MapConfig(resolution=config.map_resolution, bounds=bounds, fill=False)
     save_resolved_config(config, out)
     write_sensorlog(out / "log.h5", log)
     truth = log.truth_trajectory()
-    rows, trajs = [], {}
+    rows, trajs, maps = [], {}, {}
     show = None if progress is None else progress
     for spec, loc in tqdm(built, desc="demo", disable=not _tty(show)):
         label, name, params = spec.label, spec.name, spec.params
         t0 = time.perf_counter()
-        traj, _ = run_localizer(log, loc, seed=seed, progress=False)
+        traj, covs = run_localizer(log, loc, seed=seed, progress=False)
         elapsed = time.perf_counter() - t0
         write_tum(out / f"{label}.tum", traj, header=f"{name} {json.dumps(params)} seed={seed}")
         a = ate(traj, truth)
@@ -129,6 +150,22 @@ def run_demo(
                 "ms_per_step": 1e3 * elapsed / log.n_steps,
             }
         )
+        if map_cfg is not None:
+            from mapping.build import build_map
+            from mapping.metrics import map_error
+
+            built_map = build_map(log, traj, map_cfg, covariances=covs, progress=False)
+            built_map.height_map.save(out / f"{label}.npz")
+            err = map_error(built_map.height_map, truth_map, include_filled=False)
+            var = built_map.height_map.layers.get("variance")
+            rows[-1].update(
+                map_rmse_m=err.rmse,
+                map_bias_m=err.bias,
+                map_p95_m=err.p95_abs,
+                coverage=err.coverage,
+                map_sigma_m=float(np.sqrt(np.nanmean(var))) if var is not None else float("nan"),
+            )
+            maps[label] = built_map.height_map
         trajs[label] = traj
     plot = plot_trajectories(
         out / "trajectories.png",
@@ -137,10 +174,51 @@ def run_demo(
         landmarks=log.world_landmarks,
         title=f"synthetic loop, {log.n_steps} steps, seed {seed}",
     )
+    plots = {"trajectories": str(plot)}
+    if maps:
+        plots["map_error_vs_ate"] = str(_plot_error_vs_ate(out / "map_error_vs_ate.png", rows))
+        plots["maps"] = str(_plot_maps(out / "maps.png", truth_map, maps))
     from locmap._io import atomic_write_text
 
     atomic_write_text(out / "table.json", json.dumps(rows, indent=2))
-    return {"rows": rows, "out_dir": str(out), "plot": str(plot)}
+    return {"rows": rows, "out_dir": str(out), "plot": str(plot), "plots": plots}
+
+
+def _plot_error_vs_ate(path: Path, rows: list[dict]) -> Path:
+    from locmap.plots import new_figure, save_figure
+
+    fig = new_figure((6.0, 4.5))
+    ax = fig.add_subplot(1, 1, 1)
+    for r in rows:
+        ax.plot(r["ate_rmse_m"], 100 * r["map_rmse_m"], "o", ms=8, label=r["localizer"])
+    ax.set_xlabel("ATE RMSE [m]")
+    ax.set_ylabel("height-map RMSE [cm]")
+    ax.set_title("localization error -> map error")
+    ax.grid(True, alpha=0.3)
+    ax.legend(fontsize=8)
+    return save_figure(fig, path)
+
+
+def _plot_maps(path: Path, truth, maps: dict) -> Path:
+    from locmap.plots import new_figure, save_figure
+
+    panels = [("truth", truth), *maps.items()]
+    n = len(panels)
+    cols = min(3, n)
+    nrows = (n + cols - 1) // cols
+    fig = new_figure((4.2 * cols, 3.8 * nrows))
+    vmin, vmax = float(np.nanmin(truth.z)), float(np.nanmax(truth.z))
+    for i, (label, hm) in enumerate(panels):
+        ax = fig.add_subplot(nrows, cols, i + 1)
+        x0, x1, y0, y1 = hm.extent
+        im = ax.imshow(
+            hm.z, origin="lower", extent=(x0, x1, y0, y1), vmin=vmin, vmax=vmax, cmap="terrain"
+        )
+        ax.set_title(label, fontsize=9)
+        ax.set_xlabel("x [m]")
+        ax.set_ylabel("y [m]")
+    fig.colorbar(im, ax=fig.axes, label="height [m]", shrink=0.8)
+    return save_figure(fig, path)
 
 
 def _tty(flag: bool | None) -> bool:

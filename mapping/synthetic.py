@@ -57,9 +57,18 @@ class AnalyticTerrain:
         x = np.asarray(x, dtype=np.float64)
         y = np.asarray(y, dtype=np.float64)
         z = np.asarray(self.base(x, y), dtype=np.float64) + np.zeros(np.broadcast(x, y).shape)
+        if not self.bumps:
+            return z
+        xb, yb = np.broadcast_arrays(x, y)
+        flat_x, flat_y, flat_z = xb.ravel(), yb.ravel(), z.reshape(-1)
         for bx, by, h, s in self.bumps:
-            z = z + h * np.exp(-((x - bx) ** 2 + (y - by) ** 2) / (2.0 * s * s))
-        return z
+            # a bump is evaluated only within 6 sigma of its centre (beyond, it adds less
+            # than 1.6e-8 of its height): ray casting calls this on millions of points
+            near = np.flatnonzero((np.abs(flat_x - bx) < 6.0 * s) & (np.abs(flat_y - by) < 6.0 * s))
+            if near.size:
+                d2 = (flat_x[near] - bx) ** 2 + (flat_y[near] - by) ** 2
+                flat_z[near] += h * np.exp(-d2 / (2.0 * s * s))
+        return flat_z.reshape(z.shape)
 
     def height_map(self, bounds, resolution: float) -> HeightMap:
         """The truth map: heights at the cell centres of the grid over ``bounds``."""

@@ -151,12 +151,15 @@ def test_localize_unknown_localizer(log_path, tmp_path, capsys):
     assert rc == 2 and "unknown localizer 'ekf-slm'" in capsys.readouterr().err
 
 
-def test_simulate_synthetic_and_pending_worlds(tmp_path, capsys):
+def test_simulate_synthetic_and_unknown_world(tmp_path, capsys):
     out = tmp_path / "s.h5"
     assert main(["simulate", "--world", "synthetic-loop", "--out", str(out), "--steps", "50"]) == 0
-    assert out.exists() and "50 steps" in capsys.readouterr().out
-    assert main(["simulate", "--world", "lunar-v0", "--out", str(tmp_path / "l.h5")]) == 2
-    assert "not built yet" in capsys.readouterr().err
+    assert out.exists()
+    capsys.readouterr()
+    assert main(["simulate", "--world", "lunar-v9", "--out", str(tmp_path / "l.h5")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "unknown world 'lunar-v9'" in err[0]
+    assert not (tmp_path / "l.h5").exists()
 
 
 def test_bench_localize_prints_json(log_path, capsys):

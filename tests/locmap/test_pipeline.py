@@ -16,7 +16,20 @@ from locmap.trajectory import read_tum
 
 
 def test_demo_writes_outputs_and_orders_error(tmp_path, capsys):
-    assert main(["demo", "--out", str(tmp_path / "demo")]) == 0
+    assert (
+        main(
+            [
+                "demo",
+                "--out",
+                str(tmp_path / "demo"),
+                "--set",
+                "n_steps=300",
+                "--set",
+                "frame_every=10",
+            ]
+        )
+        == 0
+    )
     out = capsys.readouterr().out
     assert "| localizer |" in out and "trajectories.png" in out
     rows = json.loads((tmp_path / "demo" / "table.json").read_text())
@@ -32,13 +45,20 @@ def test_demo_writes_outputs_and_orders_error(tmp_path, capsys):
         < ate["perturbed-truth(0.10)"]
     )
     for spec in DEMO_LOCALIZERS:
-        assert len(read_tum(tmp_path / "demo" / f"{spec.label}.tum")) == 600
+        assert len(read_tum(tmp_path / "demo" / f"{spec.label}.tum")) == 300
+    # the chain: ground truth maps the analytic surface to the depth quantisation, and the
+    # map error grows with the localization error
+    rmse = {r["localizer"]: r["map_rmse_m"] for r in rows}
+    assert rmse["ground-truth"] < 1e-3
+    assert rmse["ground-truth"] < rmse["perturbed-truth(0.01)"] < rmse["perturbed-truth(0.10)"]
+    assert (tmp_path / "demo" / "maps.png").exists()
+    assert (tmp_path / "demo" / "map_error_vs_ate.png").exists()
     img = mpimg.imread(tmp_path / "demo" / "trajectories.png")
     assert img.ndim == 3 and img.shape[0] > 200 and img.std() > 0.01  # a picture, not blank
 
 
 def test_demo_is_deterministic(tmp_path):
-    cfg = DemoConfig(seed=3, n_steps=80)
+    cfg = DemoConfig(seed=3, n_steps=80, frame_every=20)
     a = run_demo(tmp_path / "a", cfg, progress=False)
     b = run_demo(tmp_path / "b", cfg, progress=False)
     for spec in DEMO_LOCALIZERS:
