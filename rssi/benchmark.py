@@ -1,0 +1,460 @@
+"""The RSSI benchmark: accuracy, regression error, training time and convergence of every method.
+
+One run scores, on one data set, BP, ELM, FPG (PSO-GSA), EP-FPG and scikit-learn's kNN
+(standardised inputs) and random forest:
+
+- classification accuracy, stratified k-fold (rooms for UCI Wi-Fi, location cells for BLE);
+- regression error where the data has positions (BLE, synthetic): the mean squared
+  Euclidean error in grid cells, k-fold and under the EP-FPG authors' protocol (a 50/50
+  split within each location cell);
+- training time per fold;
+- convergence (thesis Figs. 4.7 and 4.8): every network is fitted with the test fold as
+  ``eval_set``, so its test accuracy after each iteration is recorded without touching
+  training; the curves averaged over the folds are plotted against iterations and against
+  fitness evaluations, and the evaluations EP-FPG and FPG need to reach BP's final accuracy
+  are reported.
+
+:func:`run_benchmark` returns the rows (one dict per result, JSON-ready) and writes the PNGs;
+``locmap bench rssi`` and ``benchmarks/rssi.py`` print them.
+"""
+
+from __future__ import annotations
+
+import os
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from locmap.errors import ConfigError, InputError
+from rssi.datasets import RSSIDataset, read_dataset
+
+__all__ = ["BenchConfig", "cell_split", "format_table", "run_benchmark"]
+
+NETWORKS = ("bp", "elm", "fpg", "epfpg")
+REFERENCES = ("knn", "rf")
+ALL_METHODS = NETWORKS + REFERENCES
+
+
+@dataclass
+class BenchConfig:
+    """Settings of a benchmark run (the defaults are the full benchmark).
+
+    Attributes
+    ----------
+    folds : int
+        k of the (stratified) k-fold cross-validation.
+    seed : int
+        Fixes the folds and every estimator's random_state.
+    methods : tuple of str
+        Subset of ``bp, elm, fpg, epfpg, knn, rf``.
+    fill_dbm : float
+        Replaces "not heard" before training.
+    n_particles, max_iter : int
+        FPG / EP-FPG swarm size and iterations.
+    n_hidden : int
+        Hidden neurons of the FPG / EP-FPG networks.
+    elm_hidden : int
+        Hidden neurons of the stand-alone ELM.
+    bp_epochs : int
+    rf_trees : int
+    regression : bool
+        Also run the regression benchmark when the data has positions.
+    """
+
+    folds: int = 10
+    seed: int = 0
+    methods: tuple[str, ...] = ALL_METHODS
+    fill_dbm: float = -100.0
+    n_particles: int = 200
+    max_iter: int = 500
+    n_hidden: int = 20
+    elm_hidden: int = 100
+    bp_epochs: int = 300
+    rf_trees: int = 200
+    regression: bool = True
+
+    def validate(self) -> None:
+        bad = [m for m in self.methods if m not in ALL_METHODS]
+        if bad or not self.methods:
+            raise ConfigError(f"methods: unknown {bad}; choose from {', '.join(ALL_METHODS)}")
+        for name in ("folds", "n_particles", "max_iter", "n_hidden", "elm_hidden", "bp_epochs"):
+            v = getattr(self, name)
+            if not isinstance(v, int) or v < (2 if name in ("folds", "n_particles") else 1):
+                raise ConfigError(f"{name}: expected a positive integer, got {v!r}")
+        if not isinstance(self.rf_trees, int) or self.rf_trees < 1:
+            raise ConfigError(f"rf_trees: expected a positive integer, got {self.rf_trees!r}")
+
+
+def _make(method: str, task: str, cfg: BenchConfig, seed: int):
+    from sklearn.ensemble import RandomForestClassifier, RandomForestRegressor
+
+    from rssi.bp import BPClassifier, BPRegressor
+    from rssi.conventional import knn_fingerprinting
+    from rssi.elm import ELMClassifier, ELMRegressor
+    from rssi.epfpg import EPFPGClassifier, EPFPGRegressor
+    from rssi.psogsa import PSOGSAClassifier, PSOGSARegressor
+
+    clf = task == "classification"
+    swarm = {
+        "n_hidden": cfg.n_hidden,
+        "n_particles": cfg.n_particles,
+        "max_iter": cfg.max_iter,
+        "random_state": seed,
+    }
+    if method == "bp":
+        cls = BPClassifier if clf else BPRegressor
+        return cls(hidden_layer_sizes=(cfg.n_hidden,), max_iter=cfg.bp_epochs, random_state=seed)
+    if method == "elm":
+        cls = ELMClassifier if clf else ELMRegressor
+        return cls(n_hidden=cfg.elm_hidden, alpha=1e-3, random_state=seed)
+    if method == "fpg":
+        return (PSOGSAClassifier if clf else PSOGSARegressor)(**swarm)
+    if method == "epfpg":
+        return (EPFPGClassifier if clf else EPFPGRegressor)(**swarm)
+    if method == "knn":
+        return knn_fingerprinting(5, classifier=clf)
+    if method == "rf":
+        cls = RandomForestClassifier if clf else RandomForestRegressor
+        return cls(n_estimators=cfg.rf_trees, random_state=seed, n_jobs=1)
+    raise ConfigError(f"unknown method {method!r}")
+
+
+def cell_split(labels, seed: int) -> tuple[np.ndarray, np.ndarray]:
+    """The EP-FPG authors' protocol: half of each location cell's samples for training.
+
+    Cells with an odd count give the extra sample to training (a single-sample cell goes
+    to training only).
+
+    Returns
+    -------
+    train, test : (M,) int64 index arrays
+    """
+    rng = np.random.default_rng(seed)
+    labels = np.asarray(labels)
+    train, test = [], []
+    for cell in np.unique(labels):
+        idx = rng.permutation(np.flatnonzero(labels == cell))
+        k = (len(idx) + 1) // 2
+        train.append(idx[:k])
+        test.append(idx[k:])
+    return np.sort(np.concatenate(train)), np.sort(np.concatenate(test))
+
+
+def _sq_euclid(pred: np.ndarray, true: np.ndarray) -> float:
+    return float(np.mean(np.sum((np.asarray(pred).reshape(true.shape) - true) ** 2, axis=1)))
+
+
+def _fit_score(est, method, task, X, y, tr, te):
+    t0 = time.perf_counter()
+    if method in NETWORKS:
+        est.fit(X[tr], y[tr], eval_set=(X[te], y[te]))
+    else:
+        est.fit(X[tr], y[tr])
+    fit_s = time.perf_counter() - t0
+    pred = est.predict(X[te])
+    if task == "classification":
+        score = float(np.mean(pred == y[te]))
+    else:
+        score = _sq_euclid(pred, y[te])
+    curves = None
+    if method in NETWORKS:
+        curves = {
+            "validation": np.asarray(est.validation_curve_, dtype=float),
+            "n_evals": np.asarray(est.n_evals_curve_, dtype=float),
+            "loss": np.asarray(est.loss_curve_, dtype=float),
+        }
+    return score, fit_s, curves
+
+
+def _splits(task: str, y, folds: int, seed: int):
+    from sklearn.model_selection import KFold, StratifiedKFold
+
+    if task == "classification":
+        _, counts = np.unique(y, return_counts=True)
+        k = min(folds, int(counts.min()))
+        if k < 2:
+            raise InputError("classification: every class needs at least 2 samples")
+        return list(StratifiedKFold(k, shuffle=True, random_state=seed).split(np.zeros(len(y)), y))
+    return list(KFold(folds, shuffle=True, random_state=seed).split(np.zeros(len(y))))
+
+
+def _evaluate(
+    ds_name, task, protocol, X, y, splits, cfg: BenchConfig, progress, curves_out
+) -> list[dict]:
+    from tqdm import tqdm
+
+    from locmap.parallel import spawn_seeds
+
+    rows = []
+    seeds = spawn_seeds(cfg.seed, len(splits))
+    bar = tqdm(
+        total=len(cfg.methods) * len(splits),
+        desc=f"rssi {task} {protocol}",
+        disable=not progress,
+        leave=False,
+    )
+    for method in cfg.methods:
+        scores, times, curves = [], [], []
+        for (tr, te), s in zip(splits, seeds):
+            est = _make(method, task, cfg, s)
+            score, fit_s, c = _fit_score(est, method, task, X, y, tr, te)
+            scores.append(score)
+            times.append(fit_s)
+            if c is not None:
+                curves.append(c)
+            bar.update(1)
+        metric = "accuracy" if task == "classification" else "mean_sq_euclid_error_cells"
+        rows.append(
+            {
+                "bench": "rssi",
+                "dataset": ds_name,
+                "task": task,
+                "protocol": protocol,
+                "method": method,
+                "metric": metric,
+                "mean": float(np.mean(scores)),
+                "std": float(np.std(scores)),
+                "folds": [round(v, 6) for v in scores],
+                "n_train_mean": float(np.mean([len(tr) for tr, _ in splits])),
+                "fit_s_mean": float(np.mean(times)),
+                "fit_s_max": float(np.max(times)),
+            }
+        )
+        if curves:
+            curves_out[(task, protocol, method)] = curves
+    bar.close()
+    return rows
+
+
+def _mean_curve(curves: list[dict], key: str) -> np.ndarray:
+    n = min(len(c[key]) for c in curves)
+    return np.mean([c[key][:n] for c in curves], axis=0)
+
+
+def _evals_to_reach(curve: np.ndarray, evals: np.ndarray, target: float, higher: bool):
+    hit = np.flatnonzero(curve >= target - 1e-12 if higher else curve <= target + 1e-12)
+    return None if hit.size == 0 else int(evals[hit[0]])
+
+
+def _convergence(ds_name, task, protocol, curves_out, out_dir: Path | None) -> tuple[list, list]:
+    """Rows on reaching BP's final accuracy, and the convergence PNGs."""
+    key = {m: curves_out.get((task, protocol, m)) for m in NETWORKS}
+    have = {m: c for m, c in key.items() if c}
+    rows, figures = [], []
+    if not have:
+        return rows, figures
+    higher = task == "classification"
+    mean = {m: _mean_curve(c, "validation") for m, c in have.items()}
+    evals = {m: _mean_curve(c, "n_evals") for m, c in have.items()}
+    if "bp" in mean:
+        target = float(mean["bp"][-1])
+        row = {
+            "bench": "rssi_convergence",
+            "dataset": ds_name,
+            "task": task,
+            "protocol": protocol,
+            "target": "bp_final",
+            "target_value": target,
+        }
+        for m in ("fpg", "epfpg"):
+            if m in mean:
+                row[f"{m}_evals_to_target"] = _evals_to_reach(mean[m], evals[m], target, higher)
+                row[f"{m}_final"] = float(mean[m][-1])
+                row[f"{m}_total_evals"] = int(evals[m][-1])
+                per_fold = [
+                    _evals_to_reach(c["validation"], c["n_evals"], target, higher) for c in have[m]
+                ]
+                row[f"{m}_folds_reaching"] = sum(v is not None for v in per_fold)
+        a, b = row.get("epfpg_evals_to_target"), row.get("fpg_evals_to_target")
+        if "epfpg" in mean and "fpg" in mean:
+            row["epfpg_faster_than_fpg"] = a is not None and (b is None or a < b)
+        rows.append(row)
+    if "epfpg" in mean and "fpg" in mean:
+        ep, fp = mean["epfpg"], mean["fpg"]
+        row = {
+            "bench": "rssi_convergence",
+            "dataset": ds_name,
+            "task": task,
+            "protocol": protocol,
+            "target": "epfpg_vs_fpg",
+            # the swarm methods against each other: how long FPG needs for EP-FPG's start,
+            # and EP-FPG for FPG's end
+            "epfpg_first": float(ep[0]),
+            "fpg_evals_to_epfpg_first": _evals_to_reach(fp, evals["fpg"], ep[0], higher),
+            "fpg_final": float(fp[-1]),
+            "epfpg_evals_to_fpg_final": _evals_to_reach(ep, evals["epfpg"], fp[-1], higher),
+        }
+        for frac in (0.01, 0.1, 0.5, 1.0):
+            k = max(1, round(frac * min(ep.size, fp.size))) - 1
+            row[f"at_{frac:g}_budget"] = {
+                "evals": int(evals["epfpg"][k]),
+                "epfpg": float(ep[k]),
+                "fpg": float(fp[k]),
+            }
+        rows.append(row)
+    if out_dir is not None:
+        figures = _plot_convergence(ds_name, task, protocol, have, mean, evals, out_dir)
+    return rows, figures
+
+
+_LABELS = {"bp": "BP", "elm": "ELM", "fpg": "FPG (PSO-GSA)", "epfpg": "EP-FPG"}
+
+
+def _plot_convergence(ds_name, task, protocol, have, mean, evals, out_dir: Path) -> list[str]:
+    from locmap.plots import new_figure, save_figure
+
+    ylabel = "test accuracy" if task == "classification" else "test mean sq. Euclidean error"
+    stem = f"{ds_name}_{task}_{protocol}".replace("/", "_")
+    paths = []
+    fig = new_figure((12.0, 4.5))
+    ax1, ax2 = fig.add_subplot(1, 2, 1), fig.add_subplot(1, 2, 2)
+    for m, curve in mean.items():
+        it = np.arange(1, curve.size + 1)
+        style = {"marker": "o"} if curve.size == 1 else {}
+        ax1.plot(it, curve, label=_LABELS[m], **style)
+        ax2.plot(evals[m], curve, label=_LABELS[m], **style)
+    if "bp" in mean:
+        for ax in (ax1, ax2):
+            ax.axhline(mean["bp"][-1], color="0.5", ls=":", lw=1, label="BP final")
+    ax1.set_xlabel("iteration (BP: epoch)")
+    ax2.set_xlabel("fitness evaluations (BP: epochs)")
+    ax2.set_xscale("log")
+    for ax in (ax1, ax2):
+        ax.set_ylabel(ylabel)
+        ax.grid(True, alpha=0.3)
+        ax.legend(fontsize=8)
+    fig.suptitle(f"{ds_name}: {task} ({protocol}), mean over folds")
+    paths.append(str(save_figure(fig, out_dir / f"{stem}_convergence.png")))
+
+    swarm = {m: c for m, c in have.items() if m in ("fpg", "epfpg")}
+    if swarm:
+        fig = new_figure((7.0, 4.5))
+        ax = fig.add_subplot(1, 1, 1)
+        for m, c in swarm.items():
+            ax.plot(_mean_curve(c, "n_evals"), _mean_curve(c, "loss"), label=_LABELS[m])
+        ax.set_xscale("log")
+        ax.set_yscale("log")
+        ax.set_xlabel("fitness evaluations")
+        ax.set_ylabel("training MSE of the global best (fitness)")
+        ax.grid(True, alpha=0.3, which="both")
+        ax.legend(fontsize=8)
+        ax.set_title(f"{ds_name}: {task} ({protocol}) fitness")
+        paths.append(str(save_figure(fig, out_dir / f"{stem}_fitness.png")))
+    return paths
+
+
+def run_benchmark(
+    data: str | os.PathLike | RSSIDataset,
+    format: str | None = None,
+    *,
+    config: BenchConfig | None = None,
+    out_dir: str | os.PathLike | None = None,
+    progress: bool | None = None,
+) -> dict:
+    """Run the whole benchmark on one data set.
+
+    Parameters
+    ----------
+    data : path or RSSIDataset
+        A UCI Wi-Fi or BLE file (``format`` says which) or a data set in memory.
+    format : {"uci-wifi", "ble"}, optional
+        Needed with a path.
+    config : BenchConfig, optional
+    out_dir : path, optional
+        Where the convergence PNGs go (none written without it).
+    progress : bool, optional
+        tqdm bars; by default only when stderr is a terminal.
+
+    Returns
+    -------
+    dict
+        ``rows`` (list of JSON-ready dicts), ``figures`` (PNG paths), ``dataset`` (name).
+    """
+    import sys
+
+    cfg = config or BenchConfig()
+    cfg.validate()
+    show = sys.stderr.isatty() if progress is None else bool(progress)
+    ds = data if isinstance(data, RSSIDataset) else read_dataset(data, format or "")
+    name = (
+        Path(ds.source).stem
+        if ds.source and not ds.source.startswith("synthetic")
+        else (ds.source.split("(")[0] or "data")
+    )
+    X = ds.filled(cfg.fill_dbm)
+    out = Path(out_dir) if out_dir is not None else None
+    rows: list[dict] = [
+        {
+            "bench": "rssi_dataset",
+            "dataset": name,
+            "format": ds.format,
+            "source": ds.source,
+            "samples": len(ds),
+            "anchors": int(X.shape[1]),
+            "classes": int(np.unique(ds.labels).size),
+            "not_heard_fraction": float(np.mean(np.isnan(ds.X))),
+            "fill_dbm": cfg.fill_dbm,
+        }
+    ]
+    figures: list[str] = []
+    curves: dict = {}
+    y = ds.labels
+    rows += _evaluate(
+        name, "classification", f"stratified-{cfg.folds}-fold", X, y,
+        _splits("classification", y, cfg.folds, cfg.seed), cfg, show, curves,
+    )  # fmt: skip
+    r, f = _convergence(name, "classification", f"stratified-{cfg.folds}-fold", curves, out)
+    rows += r
+    figures += f
+    if cfg.regression and ds.xy is not None:
+        for protocol, splits in (
+            (f"{cfg.folds}-fold", _splits("regression", ds.xy, cfg.folds, cfg.seed)),
+            ("cell-50/50", [cell_split(ds.labels, cfg.seed)]),
+        ):
+            rows += _evaluate(name, "regression", protocol, X, ds.xy, splits, cfg, show, curves)
+            r, f = _convergence(name, "regression", protocol, curves, out)
+            rows += r
+            figures += f
+    if out is not None:
+        import json
+
+        from locmap._io import atomic_write_text
+
+        atomic_write_text(
+            out / f"{name}_rssi_bench.jsonl", "".join(json.dumps(r) + "\n" for r in rows)
+        )
+        atomic_write_text(out / f"{name}_rssi_bench.md", format_table(rows) + "\n")
+    return {"rows": rows, "figures": figures, "dataset": name}
+
+
+def format_table(rows: list[dict]) -> str:
+    """A Markdown table of the score rows."""
+    lines = [
+        "| dataset | task | protocol | method | metric | mean | std | fit s (mean) |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for r in rows:
+        if r.get("bench") != "rssi":
+            continue
+        lines.append(
+            f"| {r['dataset']} | {r['task']} | {r['protocol']} | {r['method']} | {r['metric']} "
+            f"| {r['mean']:.4f} | {r['std']:.4f} | {r['fit_s_mean']:.2f} |"
+        )
+    for r in rows:
+        if r.get("bench") == "rssi_convergence" and r.get("target") == "bp_final":
+            lines.append("")
+            lines.append(
+                f"{r['dataset']} {r['task']} ({r['protocol']}): BP final {r['target_value']:.4f}; "
+                f"evaluations to reach it: EP-FPG {r.get('epfpg_evals_to_target')}, "
+                f"FPG {r.get('fpg_evals_to_target')} (None = not reached)"
+            )
+        elif r.get("bench") == "rssi_convergence":
+            lines.append(
+                f"{r['dataset']} {r['task']} ({r['protocol']}): EP-FPG starts at "
+                f"{r['epfpg_first']:.4f} (FPG needs {r['fpg_evals_to_epfpg_first']} evaluations "
+                f"for it); FPG ends at {r['fpg_final']:.4f} (EP-FPG needs "
+                f"{r['epfpg_evals_to_fpg_final']})"
+            )
+    return "\n".join(lines)
