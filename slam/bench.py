@@ -1,0 +1,480 @@
+"""The SLAM benchmarks: accuracy over Monte Carlo runs, and cost per update and per step.
+
+Each function returns rows (dicts, JSON-friendly); ``locmap bench slam`` and
+``benchmarks/slam.py`` print them as JSON lines and a table. Times are wall-clock
+(``*_ms``) and, where it matters, CPU time of this process (``*_cpu_ms``): on a shared,
+loaded machine a wall-clock median includes the time the scheduler gave to others.
+
+* :func:`bench_accuracy`: ATE (aligned and not), RPE, landmark error, spurious landmarks and
+  mean NEES over Monte Carlo runs of the PythonRobotics-like scenario, for dead reckoning and
+  the four SLAM localizers, with known and unknown association.
+* :func:`bench_log`: the same scores on one given SensorLog (a simulated world's log).
+* :func:`bench_ekf_scaling`: EKF update and step cost for K landmarks, with filterpy's dense
+  EKF update measured in the same run as the reference.
+* :func:`bench_fastslam_scaling`: FastSLAM cost per step for M particles and K landmarks.
+* :func:`bench_isam2`: iSAM2 cost per step over a 300-step, 50-landmark log.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from locmap.localization import LogStep, PoseEstimate, initial_estimate, iter_steps
+from locmap.metrics import chi2_bounds
+from locmap.parallel import map_tasks, spawn_seeds
+from locmap.sensorlog import SensorLog, SensorNoise
+from locmap.trajectory import Trajectory
+
+__all__ = [
+    "SLAM_LOCALIZERS",
+    "bench_accuracy",
+    "bench_ekf_large_log",
+    "bench_ekf_scaling",
+    "bench_fastslam_scaling",
+    "bench_isam2",
+    "bench_log",
+    "run_all",
+]
+
+#: Localizers the accuracy benchmark compares.
+SLAM_LOCALIZERS = ("dead-reckoning", "ekf-slam", "fastslam1", "fastslam2", "isam2")
+
+
+def _make(name: str, noise: SensorNoise, association: str):
+    if name == "dead-reckoning":
+        from locmap.localizers import DeadReckoning
+
+        return DeadReckoning(noise=noise)
+    if name == "ekf-slam":
+        from slam.ekf import EKFSlam
+
+        return EKFSlam(noise=noise, association=association)
+    if name in ("fastslam1", "fastslam2"):
+        from slam.fastslam import FastSLAM1, FastSLAM2
+
+        cls = FastSLAM1 if name == "fastslam1" else FastSLAM2
+        return cls(noise=noise, association=association)
+    if name == "isam2":
+        from slam.isam import ISAM2Slam
+
+        return ISAM2Slam(noise=noise, association=association)
+    raise ValueError(name)
+
+
+def _run(log: SensorLog, loc, seed: int):
+    """Run ``loc`` over ``log``: trajectory (smoothed if any), per-step estimates and times."""
+    loc.reset(initial_estimate(log), seed=seed)
+    n = log.n_steps
+    est = np.zeros((n, 3))
+    covs = np.zeros((n, 3, 3))
+    times = np.zeros(n)
+    cpu = np.zeros(n)
+    for st in iter_steps(log):
+        t0, c0 = time.perf_counter(), time.process_time()
+        e = loc.step(st)
+        times[st.index] = time.perf_counter() - t0
+        cpu[st.index] = time.process_time() - c0
+        est[st.index] = e.se2
+        covs[st.index] = e.cov
+    traj = loc.finalize()
+    if traj is None:
+        traj = Trajectory.from_se2(
+            log.t, est, roll_rad=log.imu_rpy[:, 0], pitch_rad=log.imu_rpy[:, 1]
+        )
+    return traj, est, covs, times, cpu
+
+
+def _score(log: SensorLog, name: str, association: str, seed: int, true_lm) -> dict:
+    from slam.evaluate import score_run
+
+    loc = _make(name, log.noise, association)
+    traj, est, covs, times, _ = _run(log, loc, seed)
+    lm = loc.landmark_map()[0] if hasattr(loc, "landmark_map") else None
+    row = score_run(log, traj, covs, lm, true_landmarks=true_lm, filtered_se2=est)
+    if lm is None:  # no map (dead reckoning): the same columns, empty
+        for key in ("lm_rmse_m", "lm_matched", "lm_spurious", "lm_estimated"):
+            row[key] = float("nan")
+        row["lm_true"] = len(true_lm)
+    row["ms_per_step"] = 1e3 * float(np.mean(times))
+    return row
+
+
+def _accuracy_task(item) -> list[dict]:
+    from slam.evaluate import observed_landmarks
+    from slam.scenarios import pythonrobotics_log
+
+    seed, association, names = item
+    log = pythonrobotics_log(seed, known_association=association == "known")
+    ref = log if association == "known" else pythonrobotics_log(seed, known_association=True)
+    true_lm = observed_landmarks(log, ref)
+    rows = []
+    for name in names:
+        assoc = "known" if association == "known" else "nn"
+        row = _score(log, name, assoc, seed, true_lm)
+        row.update(localizer=name, association=association, seed=seed)
+        rows.append(row)
+    return rows
+
+
+def bench_accuracy(
+    n_runs: int = 50,
+    *,
+    seed: int = 0,
+    associations=("known", "nn"),
+    localizers=SLAM_LOCALIZERS,
+    workers: int = 1,
+    progress: bool | None = None,
+) -> list[dict]:
+    """Monte Carlo accuracy on the PythonRobotics-like scenario (see :mod:`slam.scenarios`).
+
+    Returns
+    -------
+    list of dict
+        One row per (association, localizer): means over the runs of ``ate_m``,
+        ``ate_se2_m``, ``rpe_m``, ``lm_rmse_m``, ``lm_spurious``, ``nees`` (per-run mean pose
+        NEES of the per-step estimates, whose 95 % band for a consistent filter over
+        ``n_runs`` runs is ``nees_lo``..``nees_hi``), ``ms_per_step``, and ``ate_vs_dr``
+        (dead reckoning's mean ATE over this one's).
+    """
+    seeds = spawn_seeds(seed, n_runs)
+    items = [(s, a, tuple(localizers)) for a in associations for s in seeds]
+    results = map_tasks(_accuracy_task, items, workers=workers, progress=progress, desc="slam mc")
+    flat = [r for rows in results for r in rows]
+    lo, hi = chi2_bounds(3, n_runs)
+    out = []
+    for a in associations:
+        dr = [
+            r["ate_m"] for r in flat if r["association"] == a and r["localizer"] == "dead-reckoning"
+        ]
+        for name in localizers:
+            rows = [r for r in flat if r["association"] == a and r["localizer"] == name]
+            agg = {"bench": "slam_accuracy", "scenario": "pythonrobotics", "association": a}
+            agg.update(localizer=name, runs=len(rows))
+            for key in ("ate_m", "ate_se2_m", "rpe_m", "lm_rmse_m", "lm_spurious", "nees"):
+                vals = [r[key] for r in rows if key in r]
+                agg[key] = float(np.nanmean(vals)) if vals else float("nan")
+            agg["lm_true"] = float(np.mean([r.get("lm_true", 0) for r in rows]))
+            agg["nees_lo"], agg["nees_hi"] = lo, hi
+            agg["ms_per_step"] = float(np.mean([r["ms_per_step"] for r in rows]))
+            agg["ate_vs_dr"] = float(np.mean(dr) / agg["ate_m"]) if dr else float("nan")
+            out.append(agg)
+    return out
+
+
+def bench_log(log: SensorLog, *, seed: int = 0, localizers=SLAM_LOCALIZERS) -> list[dict]:
+    """Accuracy of each localizer on one SensorLog (association: known if ids, else nn)."""
+    from slam.evaluate import observed_landmarks
+
+    association = "known" if np.all(log.landmarks.id >= 0) else "nn"
+    true_lm = observed_landmarks(log)
+    rows = []
+    for name in localizers:
+        row = {"bench": "slam_log", "world": log.world_id, "association": association}
+        row["localizer"] = name
+        row.update(_score(log, name, association, seed, true_lm))
+        rows.append(row)
+    return rows
+
+
+def _best_ms(fn, repeats: int) -> float:
+    times = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - t0)
+    return 1e3 * float(np.median(times))
+
+
+def _landmark_field(k: int, seed: int):
+    """K landmarks around the origin (2..20 m) and their range-bearing observations from it."""
+    rng = np.random.default_rng(seed)
+    r = rng.uniform(2.0, 20.0, k)
+    b = rng.uniform(-np.pi, np.pi, k)
+    return np.column_stack([r * np.cos(b), r * np.sin(b)]), np.column_stack([r, b])
+
+
+def _obs_step(index: int, lms, ids, pose, noise: SensorNoise, rng, odom=(0.1, 0.0, 0.01)):
+    from slam.models import observation_model
+
+    z = observation_model(pose, lms[ids])[0]
+    z = z + rng.standard_normal(z.shape) * [noise.landmark_range_m, noise.landmark_bearing_rad]
+    return LogStep(
+        index=index,
+        t=0.1 * index,
+        odom=np.asarray(odom, dtype=float),
+        imu=np.zeros(3),
+        landmark_range_m=np.abs(z[:, 0]),
+        landmark_bearing_rad=z[:, 1],
+        landmark_id=np.asarray(ids, dtype=np.int64),
+    )
+
+
+def bench_ekf_scaling(
+    ks=(10, 100, 500, 1000), *, seed: int = 0, obs_per_step: int = 10, filterpy: bool = True
+) -> list[dict]:
+    """EKF-SLAM cost with K landmarks in the state; filterpy's dense update as the reference.
+
+    The state is built by initialising K landmarks (with full cross-covariance) from an
+    uncertain pose, then 10 steps of motion and ``obs_per_step`` updates mix the
+    correlations. Timed: one observation update (median of 100), one step (prediction plus
+    ``obs_per_step`` updates, median of 20), and filterpy's ``ExtendedKalmanFilter.update``
+    on the same state (dense O(n^3) Joseph form, one BLAS thread like the sparse update).
+    """
+    from slam.ekf import EKFSlam
+    from slam.models import observation_model
+
+    noise = SensorNoise()
+    rows = []
+    for k in ks:
+        rng = np.random.default_rng(seed)
+        lms, z0 = _landmark_field(k, seed)
+        ekf = EKFSlam(noise=noise, association="known")
+        ekf.reset(PoseEstimate(0.0, 0.0, 0.0, np.diag([0.05**2, 0.05**2, 0.01**2])))
+        ekf.add_landmarks(z0 + rng.standard_normal(z0.shape) * [0.05, 0.01], np.arange(k))
+        pose = np.zeros(3)
+        for i in range(1, 11):
+            ids = rng.choice(k, size=min(obs_per_step, k), replace=False)
+            ekf.step(_obs_step(i, lms, ids, pose, noise, rng, odom=(0.0, 0.0, 0.0)))
+        n = 3 + 2 * k
+        j = rng.integers(0, k, size=100)
+        zs = observation_model(pose, lms[j])[0]
+        state = (ekf.mean, ekf.cov)
+        t_upd, c_upd = [], []
+        for a in range(100):
+            t0, c0 = time.perf_counter(), time.process_time()
+            ekf.update(int(j[a]), zs[a])
+            t_upd.append(time.perf_counter() - t0)
+            c_upd.append(time.process_time() - c0)
+        ekf.set_state(*state, ids=np.arange(k))
+        steps = [
+            _obs_step(
+                100 + i,
+                lms,
+                rng.choice(k, size=min(obs_per_step, k), replace=False),
+                pose,
+                noise,
+                rng,
+                odom=(0.0, 0.0, 0.0),
+            )
+            for i in range(20)
+        ]
+        t_step, c_step = [], []
+        for st in steps:
+            t0, c0 = time.perf_counter(), time.process_time()
+            ekf.step(st)
+            t_step.append(time.perf_counter() - t0)
+            c_step.append(time.process_time() - c0)
+        row = {
+            "bench": "ekf_scaling",
+            "landmarks": k,
+            "state_dim": n,
+            "update_ms": 1e3 * float(np.median(t_upd)),
+            "update_cpu_ms": 1e3 * float(np.median(c_upd)),
+            "step_ms": 1e3 * float(np.median(t_step)),
+            "step_cpu_ms": 1e3 * float(np.median(c_step)),
+            "obs_per_step": min(obs_per_step, k),
+        }
+        if filterpy:
+            row["filterpy_update_ms"] = _filterpy_update_ms(state, lms, noise, 2 if n > 1500 else 5)
+            row["speedup"] = row["filterpy_update_ms"] / row["update_ms"]
+        rows.append(row)
+    return rows
+
+
+def bench_ekf_large_log(*, seed: int = 0, n_landmarks: int = 500) -> list[dict]:
+    """EKF-SLAM over one lap of :func:`slam.scenarios.large_loop_log` (known association).
+
+    Reports milliseconds per step over the whole lap and over its last 200 steps (when the
+    map is largest), the observations per step and the landmarks mapped.
+    """
+    from locmap.metrics import ate
+    from slam.ekf import EKFSlam
+    from slam.scenarios import large_loop_log
+
+    log = large_loop_log(seed, n_landmarks=n_landmarks)
+    ekf = EKFSlam(noise=log.noise, association="known")
+    traj, _, _, times, cpu = _run(log, ekf, seed)
+    n_obs = np.diff(log.landmark_slices())
+    return [
+        {
+            "bench": "ekf_large_log",
+            "steps": log.n_steps,
+            "landmarks_world": n_landmarks,
+            "landmarks_mapped": ekf.n_landmarks,
+            "obs_per_step": float(n_obs.mean()),
+            "step_ms": 1e3 * float(np.mean(times)),
+            "step_ms_last200": 1e3 * float(np.mean(times[-200:])),
+            "step_cpu_ms_last200": 1e3 * float(np.mean(cpu[-200:])),
+            "update_ms_last200": 1e3 * float(times[-200:].sum() / max(n_obs[-200:].sum(), 1)),
+            "ate_m": ate(traj, log.truth_trajectory()).rmse,
+        }
+    ]
+
+
+def _filterpy_update_ms(state, lms, noise: SensorNoise, repeats: int) -> float:
+    from filterpy.kalman import ExtendedKalmanFilter
+
+    from slam.models import observation_model
+
+    mean, cov = state
+    n = mean.size
+    f = ExtendedKalmanFilter(dim_x=n, dim_z=2)
+    R = np.diag([noise.landmark_range_m**2, noise.landmark_bearing_rad**2])
+    j = 0
+
+    def H_jac(x):
+        _, Hx, Hl = observation_model(x[:3], x[3 + 2 * j : 5 + 2 * j])
+        H = np.zeros((2, n))
+        H[:, :3] = Hx
+        H[:, 3 + 2 * j : 5 + 2 * j] = Hl
+        return H
+
+    def hx(x):
+        return observation_model(x[:3], x[3 + 2 * j : 5 + 2 * j])[0]
+
+    z = observation_model(np.zeros(3), lms[0])[0]
+
+    def one():
+        f.x = mean.copy()
+        f.P = cov.copy()
+        f.update(z, H_jac, hx, R=R)
+
+    # one BLAS thread, as the sparse update runs: the comparison is of algorithms, and on a
+    # loaded 2-core machine two spinning OpenBLAS threads make small products 100x slower
+    from threadpoolctl import threadpool_limits
+
+    with threadpool_limits(limits=1, user_api="blas"):
+        return _best_ms(one, repeats)
+
+
+def bench_fastslam_scaling(
+    particles=(100, 1000),
+    ks=(500,),
+    *,
+    seed: int = 0,
+    obs_per_step: int = 10,
+    associations=("known", "nn"),
+    n_steps: int = 20,
+) -> list[dict]:
+    """FastSLAM 1.0 / 2.0 milliseconds per step with M particles and K landmarks per particle.
+
+    A first step observes all K landmarks (every particle maps them), then ``n_steps`` steps
+    of motion with ``obs_per_step`` observations each are timed (median), resampling included.
+    """
+    from slam.fastslam import FastSLAM1, FastSLAM2
+
+    noise = SensorNoise()
+    rows = []
+    for cls in (FastSLAM1, FastSLAM2):
+        for assoc in associations:
+            for m in particles:
+                for k in ks:
+                    rng = np.random.default_rng(seed)
+                    lms, _ = _landmark_field(k, seed)
+                    fs = cls(noise=noise, n_particles=m, association=assoc)
+                    fs.reset(PoseEstimate(0.0, 0.0, 0.0, np.zeros((3, 3))), seed=seed)
+                    first = _obs_step(0, lms, np.arange(k), np.zeros(3), noise, rng)
+                    if assoc != "known":
+                        first = _unknown(first)
+                    fs.step(first)
+                    times, cpu = [], []
+                    pose = np.zeros(3)
+                    for i in range(1, n_steps + 1):
+                        pose = np.array([0.1 * i, 0.0, 0.0])
+                        ids = rng.choice(k, size=min(obs_per_step, k), replace=False)
+                        st = _obs_step(i, lms, ids, pose, noise, rng, odom=(0.1, 0.0, 0.0))
+                        if assoc != "known":
+                            st = _unknown(st)
+                        t0, c0 = time.perf_counter(), time.process_time()
+                        fs.step(st)
+                        times.append(time.perf_counter() - t0)
+                        cpu.append(time.process_time() - c0)
+                    rows.append(
+                        {
+                            "bench": "fastslam_scaling",
+                            "localizer": cls.name,
+                            "association": assoc,
+                            "particles": m,
+                            "landmarks": k,
+                            "obs_per_step": min(obs_per_step, k),
+                            "step_ms": 1e3 * float(np.median(times)),
+                            "step_ms_mean": 1e3 * float(np.mean(times)),
+                            "step_cpu_ms": 1e3 * float(np.median(cpu)),
+                            "resamples": fs.n_resamples,
+                        }
+                    )
+    return rows
+
+
+def _unknown(st: LogStep) -> LogStep:
+    return LogStep(
+        index=st.index,
+        t=st.t,
+        odom=st.odom,
+        imu=st.imu,
+        landmark_range_m=st.landmark_range_m,
+        landmark_bearing_rad=st.landmark_bearing_rad,
+        landmark_id=np.full(st.landmark_id.shape, -1, dtype=np.int64),
+    )
+
+
+def bench_isam2(
+    *, seed: int = 0, n_steps: int = 300, n_landmarks: int = 50, associations=("known", "nn")
+) -> list[dict]:
+    """iSAM2 milliseconds per step (median, mean, 90th percentile) over a synthetic loop log."""
+    from locmap.metrics import ate
+    from locmap.testing import make_synthetic_log
+    from slam.isam import ISAM2Slam
+
+    rows = []
+    for assoc in associations:
+        log = make_synthetic_log(
+            seed,
+            n_steps=n_steps,
+            n_landmarks=n_landmarks,
+            n_anchors=0,
+            known_association=assoc == "known",
+        )
+        loc = ISAM2Slam(noise=log.noise, association="known" if assoc == "known" else "nn")
+        traj, _, _, times, cpu = _run(log, loc, seed)
+        ms = 1e3 * times
+        rows.append(
+            {
+                "bench": "isam2_steps",
+                "association": assoc,
+                "steps": n_steps,
+                "landmarks": n_landmarks,
+                "mapped": len(loc.landmark_map()[0]),
+                "median_ms": float(np.median(ms)),
+                "mean_ms": float(np.mean(ms)),
+                "p90_ms": float(np.percentile(ms, 90)),
+                "median_cpu_ms": 1e3 * float(np.median(cpu)),
+                "ate_m": ate(traj, log.truth_trajectory()).rmse,
+            }
+        )
+    return rows
+
+
+def run_all(
+    *,
+    runs: int = 50,
+    seed: int = 0,
+    workers: int = 1,
+    what=("accuracy", "ekf", "fastslam", "isam2"),
+    log: SensorLog | None = None,
+    progress: bool | None = None,
+):
+    """Yield the rows of the selected benchmarks, in order (one group at a time)."""
+    if log is not None:
+        yield from bench_log(log, seed=seed)
+    if "isam2" in what:
+        yield from bench_isam2(seed=seed)
+    if "ekf" in what:
+        yield from bench_ekf_scaling(seed=seed)
+        yield from bench_ekf_large_log(seed=seed)
+    if "fastslam" in what:
+        yield from bench_fastslam_scaling(seed=seed)
+    if "accuracy" in what:
+        yield from bench_accuracy(runs, seed=seed, workers=workers, progress=progress)

@@ -1,0 +1,52 @@
+"""`locmap bench slam`: JSON lines and a table; user errors exit 2."""
+
+from __future__ import annotations
+
+import json
+
+from locmap.cli import main
+
+
+def test_bench_slam_quick_prints_json_lines_and_tables(capsys):
+    assert main(["bench", "slam", "--quick", "--what", "ekf", "--what", "isam2"]) == 0
+    out = capsys.readouterr().out
+    rows = [json.loads(line) for line in out.splitlines() if line.startswith("{")]
+    kinds = {r["bench"] for r in rows}
+    assert kinds == {"ekf_scaling", "isam2_steps"}
+    ekf = [r for r in rows if r["bench"] == "ekf_scaling"]
+    assert [r["landmarks"] for r in ekf] == [10, 50]
+    assert all(r["update_ms"] > 0 and r["filterpy_update_ms"] > 0 for r in ekf)
+    assert "| landmarks | state_dim |" in out
+
+
+def test_bench_slam_on_a_log_file(tmp_path, capsys):
+    from locmap.sensorlog import write_sensorlog
+    from slam.scenarios import pythonrobotics_log
+
+    path = write_sensorlog(tmp_path / "pr.h5", pythonrobotics_log(0, duration_s=10.0))
+    assert (
+        main(["bench", "slam", "--log", str(path), "--what", "isam2", "--quick", "--no-table"]) == 0
+    )
+    rows = [json.loads(line) for line in capsys.readouterr().out.splitlines()]
+    on_log = [r for r in rows if r["bench"] == "slam_log"]
+    assert {r["localizer"] for r in on_log} == {
+        "dead-reckoning",
+        "ekf-slam",
+        "fastslam1",
+        "fastslam2",
+        "isam2",
+    }
+    dr = next(r for r in on_log if r["localizer"] == "dead-reckoning")
+    assert dr["lm_rmse_m"] is None  # NaN is printed as null: strict JSON
+    assert all(r["ate_m"] < dr["ate_m"] for r in on_log if r["localizer"] != "dead-reckoning")
+
+
+def test_bench_slam_missing_log_exits_2(tmp_path, capsys):
+    assert main(["bench", "slam", "--log", str(tmp_path / "nope.h5")]) == 2
+    err = capsys.readouterr().err
+    assert "nope.h5" in err and len(err.strip().splitlines()) == 1
+
+
+def test_bench_slam_bad_runs_exits_2(capsys):
+    assert main(["bench", "slam", "--runs", "0", "--what", "accuracy"]) == 2
+    assert "--runs" in capsys.readouterr().err
