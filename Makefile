@@ -36,8 +36,11 @@ format: $(STAMP)
 	$(PY) -m ruff format .
 	$(PY) -m ruff check --fix .
 
+# run as modules (python -m benchmarks.NAME) so that benchmarks/mapping.py cannot shadow the
+# mapping package on sys.path
 bench: $(STAMP)
-	@for b in benchmarks/*.py; do echo "# $$b" >&2; $(PY) $$b || exit 1; done
+	@for b in benchmarks/[a-z]*.py; do n=$$(basename $$b .py); echo "# benchmarks.$$n" >&2; \
+		$(PY) -m benchmarks.$$n || exit 1; done
 
 clean:
 	rm -rf $(VENV) results .pytest_cache

@@ -1,0 +1,203 @@
+"""Traversability models against the thesis baselines, in one run. One JSON object a line.
+
+Every registered model (the compact CNN and the four thesis CNNs through timm) and every
+baseline (max/mean height, UPD-like MLP, roughness indicator; 'ordinary' and 'optimal')
+is fitted on the same stratified 80/20 split and scored on its test part: accuracy,
+balanced accuracy, AUC, time RMSE and MAE, FLOPs, parameters and strips/s (2 CPU threads).
+The last lines check the targets of the models issue.
+
+Data: ``--dataset strips.h5`` (a StripDataset, e.g. lunar-v0's truth-map strips) or, by
+default, ``--synthetic N`` synthetic strips (traversability.synthetic).
+
+CPU budget: the compact net trains for ``--epochs`` epochs; each large timm model trains
+for ``--budget-s`` seconds per task (a fraction of one epoch on two cores: their full training
+is for a machine with a GPU, ``--device cuda``). The defaults finish in about 20 minutes on an
+idle 2-core machine.
+
+Run: .venv/bin/python benchmarks/models.py [--synthetic 8000] [--budget-s 45] [--out DIR]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+
+
+def _emit(row: dict) -> None:
+    from traversability.report import jsonable
+
+    print(json.dumps(jsonable(row)), flush=True)
+
+
+def _cnn_rows(name, ds, tr, te, cfg_kw, device, timing_batch, subset=None):
+    """Train ``name`` for both tasks; score on ``te`` (and on ``subset`` of it, if given)."""
+    from traversability.report import time_inference
+    from traversability.train import TrainConfig, evaluate, train_model
+
+    rows, sub_rows = [], []
+    speed = None
+    for task in ("classification", "regression"):
+        t0 = time.perf_counter()
+        res = train_model(
+            ds, TrainConfig(model=name, task=task, device=device, **cfg_kw), train_idx=tr
+        )
+        t1 = time.perf_counter()
+        row = evaluate(res.model, ds, te, device=device)
+        row["eval_s"] = time.perf_counter() - t1
+        row["n_test_rows"] = len(te)
+        if subset is not None:
+            sub = evaluate(res.model, ds, subset, device=device)
+            sub_rows.append({"bench": "models_test_subset", **sub})
+            _emit(sub_rows[-1])
+        if speed is None:
+            speed = time_inference(
+                res.model, batch_size=timing_batch, min_time_s=1.0, repeats=2, device=device
+            )
+        row.update(speed)
+        row["training"] = res.summary()
+        row["wall_s"] = time.perf_counter() - t0
+        row["bench"] = "models"
+        _emit(row)
+        rows.append(row)
+    return rows, sub_rows
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
+    p.add_argument("--dataset", help="StripDataset HDF5 (default: synthetic strips)")
+    p.add_argument("--synthetic", type=int, default=8000, help="number of synthetic strips")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--epochs", type=int, default=15, help="compact net epochs (15)")
+    p.add_argument("--budget-s", type=float, default=45.0, help="s per large model and task")
+    p.add_argument(
+        "--large-train", type=int, default=1500, help="training strips of a large model (1500)"
+    )
+    p.add_argument(
+        "--large-test",
+        type=int,
+        default=400,
+        help="large models are scored on a stratified subset of this many test strips (400)",
+    )
+    p.add_argument("--models", nargs="*", help="subset of models (default: all)")
+    p.add_argument("--no-baselines", action="store_true")
+    p.add_argument("--upd-max-iter", type=int, default=60, help="UPD MLP epochs (60)")
+    p.add_argument("--device", default="cpu")
+    p.add_argument("--threads", type=int, default=2)
+    p.add_argument("--out", default="results/bench_models", help="report folder")
+    args = p.parse_args(argv)
+
+    import torch
+
+    from traversability.baselines import run_baselines
+    from traversability.dataset import read_strip_dataset, stratified_split
+    from traversability.models import available_models, count_flops, create_model
+    from traversability.report import write_report
+    from traversability.synthetic import make_synthetic_strips
+
+    torch.set_num_threads(args.threads)
+    t_all = time.perf_counter()
+    if args.dataset:
+        ds = read_strip_dataset(args.dataset)
+        source = args.dataset
+    else:
+        ds = make_synthetic_strips(args.synthetic, seed=args.seed)
+        source = f"synthetic:{args.synthetic}:{args.seed}"
+    tr, te = stratified_split(ds, 0.2, seed=args.seed)
+    te_sub = te
+    if len(te) > args.large_test:
+        keep, _ = stratified_split(ds.success[te], 1 - args.large_test / len(te), seed=args.seed)
+        te_sub = te[keep]
+    meta = {
+        "bench": "models_setup",
+        "dataset": source,
+        "n": len(ds),
+        "n_train": len(tr),
+        "n_test": len(te),
+        "positive_rate": ds.positive_rate,
+        "test_positive_rate": float(ds.success[te].mean()),
+        "threads": torch.get_num_threads(),
+        "compact_epochs": args.epochs,
+        "large_budget_s_per_task": args.budget_s,
+        "large_train_max": args.large_train,
+        "large_test_subset": len(te_sub),
+        "device": args.device,
+    }
+    _emit(meta)
+
+    rows: list[dict] = []
+    if not args.no_baselines:
+        for r in run_baselines(
+            ds.subset(tr), ds.subset(te), random_state=args.seed, upd_max_iter=args.upd_max_iter
+        ):
+            r["bench"] = "models"
+            _emit(r)
+            rows.append(r)
+    names = args.models or available_models()
+    sub_rows: list[dict] = []
+    for name in names:
+        if name == "compact":
+            cfg_kw = {"epochs": args.epochs, "seed": args.seed}
+            r, s = _cnn_rows(name, ds, tr, te, cfg_kw, args.device, 512, subset=te_sub)
+        else:
+            cfg_kw = {"epochs": 1, "seed": args.seed, "batch_size": 16}
+            cfg_kw.update(max_time_s=args.budget_s, max_train_samples=args.large_train)
+            r, s = _cnn_rows(name, ds, tr, te_sub, cfg_kw, args.device, 16)
+            for row in r:
+                row["test_subset"] = True
+        rows += r
+        sub_rows += s
+
+    # targets of the models issue
+    cls = [r for r in rows if r["task"] == "classification"]
+    reg = [r for r in rows if r["task"] == "regression"]
+    cnn_c = {r["model"]: r for r in cls if r["kind"] == "cnn"}
+    cnn_r = {r["model"]: r for r in reg if r["kind"] == "cnn"}
+    base_c = [r for r in cls if r["kind"] == "baseline"]
+    base_r = [r for r in reg if r["kind"] == "baseline"]
+    checks: dict = {"bench": "models_targets"}
+    if "compact" in cnn_c:
+        c = cnn_c["compact"]
+        flops_r50 = count_flops(create_model("resnet50"))
+        checks["compact_flops"] = c["flops"]
+        checks["resnet50_flops"] = flops_r50
+        checks["compact_flops_le_resnet50_over_20"] = c["flops"] * 20 <= flops_r50
+        checks["compact_strips_per_s"] = c["strips_per_s"]
+        checks["compact_ge_2000_strips_per_s"] = c["strips_per_s"] >= 2000
+        # the large models were scored on the test subset: compare the compact net there
+        c_sub = {r["task"]: r for r in sub_rows if r["model"] == "compact"}
+        if "resnet50" in cnn_c and "classification" in c_sub:
+            checks["compact_acc_ge_resnet50_on_subset"] = (
+                c_sub["classification"]["accuracy"] >= cnn_c["resnet50"]["accuracy"]
+            )
+        acc = {m: r["accuracy"] for m, r in cnn_c.items() if m != "compact"}
+        if "classification" in c_sub:
+            acc["compact"] = c_sub["classification"]["accuracy"]
+        best = max(acc, key=acc.get)
+        checks["best_cnn_on_subset"] = best
+        checks["compact_within_0.5_points_of_best_cnn"] = (
+            100 * (acc[best] - acc.get("compact", -1)) <= 0.5
+        )
+    if base_c and cnn_c:
+        best_b = max(base_c, key=lambda r: r["accuracy"])
+        checks["best_baseline_accuracy"] = [best_b["model"], best_b["fit"], best_b["accuracy"]]
+        checks["cnns_beating_every_baseline_accuracy"] = sorted(
+            m for m, r in cnn_c.items() if r["accuracy"] > best_b["accuracy"]
+        )
+    if base_r and cnn_r:
+        best_b = min(base_r, key=lambda r: r["rmse_s"])
+        best_c = min(cnn_r.values(), key=lambda r: r["rmse_s"])
+        checks["best_baseline_rmse"] = [best_b["model"], best_b["fit"], best_b["rmse_s"]]
+        checks["cnns_beating_every_baseline_rmse"] = sorted(
+            m for m, r in cnn_r.items() if r["rmse_s"] < best_b["rmse_s"]
+        )
+        checks["best_baseline_rmse_over_best_cnn"] = best_b["rmse_s"] / best_c["rmse_s"]
+    checks["total_s"] = time.perf_counter() - t_all
+    _emit(checks)
+    paths = write_report(rows, args.out, meta={**meta, "targets": checks})
+    _emit({"bench": "models_report", **{k: str(v) for k, v in paths.items()}})
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

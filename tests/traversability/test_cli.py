@@ -1,0 +1,86 @@
+"""``locmap train`` and ``locmap baselines`` through locmap.cli.main."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+
+from locmap.cli import main
+from traversability.dataset import write_strip_dataset
+
+from ._data import small_strips
+
+
+def _dataset(tmp_path):
+    return write_strip_dataset(tmp_path / "strips.h5", small_strips().subset(np.arange(120)))
+
+
+def test_train_and_resume(tmp_path, capsys):
+    data = _dataset(tmp_path)
+    out = tmp_path / "run"
+    args = [
+        "train",
+        "--dataset",
+        str(data),
+        "--model",
+        "compact",
+        "--task",
+        "classification",
+        "--out",
+        str(out),
+        "--epochs",
+        "1",
+        "--batch-size",
+        "32",
+        "--json",
+    ]
+    assert main(args) == 0
+    row = json.loads(capsys.readouterr().out)
+    assert row["model"] == "compact" and 0 <= row["accuracy"] <= 1 and row["strips_per_s"] > 0
+    assert row["training"]["epochs_run"] == 1
+    for name in ("best.pt", "last.pt", "report.json", "report.md", "accuracy.png", "time_hist.png"):
+        assert (out / name).is_file(), name
+    args[args.index("--epochs") + 1] = "2"
+    assert main([*args, "--resume"]) == 0
+    row = json.loads(capsys.readouterr().out)
+    assert row["training"]["epochs_run"] == 2
+
+
+def test_baselines_command(tmp_path, capsys):
+    data = _dataset(tmp_path)
+    out = tmp_path / "b"
+    assert (
+        main(
+            [
+                "baselines",
+                "--dataset",
+                str(data),
+                "--out",
+                str(out),
+                "--method",
+                "roughness",
+                "--method",
+                "max-height",
+            ]
+        )
+        == 0
+    )
+    text = capsys.readouterr().out
+    assert "| roughness | ordinary |" in text and "| max-height | optimal |" in text
+    rows = json.loads((out / "report.json").read_text())["rows"]
+    assert len(rows) == 2 * 2 * 2
+
+
+def test_user_errors_exit_2(tmp_path, capsys):
+    bad = tmp_path / "bad.h5"
+    bad.write_bytes(b"nope")
+    assert main(["baselines", "--dataset", str(bad), "--out", str(tmp_path / "x")]) == 2
+    assert "bad.h5" in capsys.readouterr().err
+    assert (
+        main(
+            ["train", "--dataset", "synthetic:40", "--model", "nope", "--out", str(tmp_path / "y")]
+        )
+        == 2
+    )
+    assert "unknown model" in capsys.readouterr().err

@@ -1,0 +1,517 @@
+"""Traversability networks: the thesis CNNs (through timm) and a compact CNN for 170 x 80 strips.
+
+Every model is a :class:`TraversabilityNet`: a backbone that maps a ``(B, C, 170, 80)`` batch
+of strips (C = 1 heights, or 2 with the map's height variance) to a feature vector, and a head
+that maps it to
+
+- ``(B, 2)`` logits for ``task="classification"`` (index 1 = traversable; softmax gives the
+  probabilities, as the thesis' 2-way softmax output; :meth:`TraversabilityNet.posterior`
+  undoes the class weighting of the loss), or
+- ``(B,)`` times in seconds for ``task="regression"``.
+
+Registered models (:func:`available_models`):
+
+======================  =====================================================================
+``compact`` (default)   the network below, designed for this input
+``resnet50``            timm ResNet-50
+``resnetv2_50``         timm ResNet-50 V2 (pre-activation), the thesis' ResNet50V2
+``inception_v3``        timm Inception-v3
+``inception_resnet_v2`` timm Inception-ResNet-v2
+======================  =====================================================================
+
+The timm models are built with ``pretrained=False`` and ``in_chans`` input channels: nothing
+is downloaded. Weights can come from a local file (:func:`load_weights`), e.g. ImageNet
+weights fetched elsewhere; their RGB stem is folded into ``in_chans`` channels by timm.
+
+Heads: ``"thesis"`` (two fully connected layers of 1000 sigmoid units, then the 2-way output
+or one linear unit for the time; the default of the timm models), ``"linear"`` (alias
+``"modern"``: dropout and one linear layer, timm's own classifier) and ``"mlp"`` (one hidden
+layer of 128 ReLU units with dropout; the compact model's default).
+
+The compact CNN
+---------------
+A failure is decided by *where* something stands: a rock in a wheel track stops the rover,
+the same rock between or beside the tracks does not, and it matters little how far along the
+path it lies. The compact net therefore downsamples by 16 with plain 3 x 3 convolutions
+after a 4 x 4 stride-4 "patchify" stem (170 x 80 -> 42 x 20 -> 21 x 10 -> 11 x 5, widths
+24, 48, 64, two convolutions per stride-2 stage), and pools only along the driving direction
+(max and mean over rows), keeping the 5 lateral positions of 0.8 m each: the head sees which
+lateral band holds an obstacle. 0.18 M parameters and 21 MFLOPs per strip, against 2.37
+GFLOPs (26.6 M parameters with the thesis head) of ResNet-50 at this input size, i.e. 1/113.
+Every convolution is followed by BatchNorm, which :func:`optimize_for_inference` folds into
+it. An optional ``gradients=True`` feeds the height differences along and across the strip as
+extra input channels.
+"""
+
+from __future__ import annotations
+
+import copy
+import os
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+
+import torch
+from torch import nn
+
+from locmap.errors import ConfigError, DatasetFormatError, UnknownNameError
+from traversability.dataset import STRIP_SHAPE, _check_task
+
+__all__ = [
+    "DEFAULT_MODEL",
+    "HEADS",
+    "CompactBackbone",
+    "TraversabilityNet",
+    "available_models",
+    "count_flops",
+    "count_params",
+    "create_model",
+    "load_weights",
+    "optimize_for_inference",
+    "register_model",
+]
+
+DEFAULT_MODEL = "compact"
+HEADS = ("thesis", "linear", "mlp")
+_HEAD_ALIASES = {"modern": "linear"}
+
+
+@dataclass(frozen=True)
+class _Entry:
+    builder: Callable[..., tuple[nn.Module, int]]
+    default_head: str
+    summary: str
+
+
+_REGISTRY: dict[str, _Entry] = {}
+
+
+def register_model(
+    name: str,
+    builder: Callable[..., tuple[nn.Module, int]],
+    *,
+    default_head: str = "linear",
+    summary: str = "",
+    overwrite: bool = False,
+) -> None:
+    """Register a backbone under ``name``.
+
+    Parameters
+    ----------
+    name : str
+    builder : callable
+        ``builder(in_chans=..., **kw) -> (backbone, n_features)``; the backbone maps
+        ``(B, in_chans, 170, 80)`` to ``(B, n_features)``.
+    default_head : str
+        One of :data:`HEADS`.
+    summary : str
+    overwrite : bool
+    """
+    if name in _REGISTRY and not overwrite:
+        raise ConfigError(f"model {name!r} is already registered")
+    _REGISTRY[name] = _Entry(builder, _check_head(default_head), summary)
+
+
+def available_models() -> list[str]:
+    """Registered model names, the default first."""
+    return sorted(_REGISTRY, key=lambda n: (n != DEFAULT_MODEL, n))
+
+
+def _check_head(head: str) -> str:
+    head = _HEAD_ALIASES.get(head, head)
+    if head not in HEADS:
+        raise ConfigError(f"head: expected one of {(*HEADS, 'modern')}, got {head!r}")
+    return head
+
+
+# ----------------------------------------------------------------------------------------
+# Backbones
+# ----------------------------------------------------------------------------------------
+
+
+def _conv_bn_relu(c_in: int, c_out: int, k: int, stride: int, padding: int) -> nn.Sequential:
+    return nn.Sequential(
+        nn.Conv2d(c_in, c_out, k, stride, padding, bias=False),
+        nn.BatchNorm2d(c_out),
+        nn.ReLU(inplace=True),
+    )
+
+
+class CompactBackbone(nn.Module):
+    """The compact CNN's feature extractor (see the module docstring).
+
+    A 4 x 4 stride-4 stem (170 x 80 -> 42 x 20), ``depths[0]`` further 3 x 3 convolutions at
+    that size, then for each later stage a stride-2 3 x 3 convolution and ``depths[i] - 1``
+    more (-> 21 x 10 -> 11 x 5); every convolution is followed by BatchNorm and ReLU. The
+    output is the max and the mean over rows of the last map, per channel and column.
+
+    Parameters
+    ----------
+    in_chans : int
+    widths : sequence of int
+        Channels of the stem and of each stride-2 stage.
+    depths : sequence of int
+        Convolutions per stage (``depths[0]``: after the stem; the others >= 1).
+    """
+
+    def __init__(
+        self,
+        in_chans: int = 1,
+        widths: tuple[int, ...] = (24, 48, 64),
+        depths: tuple[int, ...] = (0, 2, 2),
+        gradients: bool = False,
+    ) -> None:
+        super().__init__()
+        self.gradients = bool(gradients)
+        if self.gradients:
+            in_chans *= 3
+        widths, depths = tuple(int(w) for w in widths), tuple(int(d) for d in depths)
+        if len(widths) != len(depths) or len(widths) < 1 or min(widths) < 1:
+            raise ConfigError(f"widths {widths} and depths {depths}: need equal, positive lengths")
+        if depths[0] < 0 or min(depths[1:], default=1) < 1:
+            raise ConfigError(f"depths {depths}: need depths[0] >= 0 and the others >= 1")
+        layers = [_conv_bn_relu(in_chans, widths[0], 4, 4, 0)]
+        layers += [_conv_bn_relu(widths[0], widths[0], 3, 1, 1) for _ in range(depths[0])]
+        for w_in, w_out, d in zip(widths[:-1], widths[1:], depths[1:]):
+            layers.append(_conv_bn_relu(w_in, w_out, 3, 2, 1))
+            layers += [_conv_bn_relu(w_out, w_out, 3, 1, 1) for _ in range(d - 1)]
+        self.features = nn.Sequential(*layers)
+        width = STRIP_SHAPE[1] // 4
+        for _ in widths[1:]:
+            width = (width + 1) // 2
+        self.out_width = width
+        self.num_features = 2 * widths[-1] * width
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        if self.gradients:
+            gy = torch.nn.functional.pad(x[:, :, 1:] - x[:, :, :-1], (0, 0, 0, 1))
+            gx = torch.nn.functional.pad(x[..., 1:] - x[..., :-1], (0, 1))
+            x = torch.cat([x, gy / 0.05, gx / 0.05], 1)
+        f = self.features(x)
+        # pool along the driving direction only: keep the lateral position of what was seen
+        return torch.cat([f.amax(dim=2), f.mean(dim=2)], dim=1).flatten(1)
+
+
+def _compact(
+    in_chans: int = 1, widths=(24, 48, 64), depths=(0, 2, 2), gradients=False
+) -> tuple[nn.Module, int]:
+    bb = CompactBackbone(in_chans, tuple(widths), tuple(depths), gradients)
+    return bb, bb.num_features
+
+
+def _timm_builder(arch: str) -> Callable[..., tuple[nn.Module, int]]:
+    def build(in_chans: int = 1, drop_path_rate: float = 0.0) -> tuple[nn.Module, int]:
+        import timm
+
+        kw = {"drop_path_rate": drop_path_rate} if drop_path_rate else {}
+        # num_classes=0: timm returns the globally pooled features; the head is ours
+        m = timm.create_model(arch, pretrained=False, in_chans=in_chans, num_classes=0, **kw)
+        return m, int(m.num_features)
+
+    build.__name__ = f"timm_{arch}"
+    return build
+
+
+register_model(
+    "compact",
+    _compact,
+    default_head="mlp",
+    summary="compact CNN for 170x80 strips (row-pooled, lateral position kept)",
+)
+for _arch, _summary in [
+    ("resnet50", "timm ResNet-50 (thesis)"),
+    ("resnetv2_50", "timm ResNet-50 V2, pre-activation (thesis ResNet50V2)"),
+    ("inception_v3", "timm Inception-v3 (thesis)"),
+    ("inception_resnet_v2", "timm Inception-ResNet-v2 (thesis)"),
+]:
+    register_model(_arch, _timm_builder(_arch), default_head="thesis", summary=_summary)
+
+
+# ----------------------------------------------------------------------------------------
+# Heads and the network
+# ----------------------------------------------------------------------------------------
+
+
+def _make_head(kind: str, n_features: int, n_out: int, dropout: float) -> nn.Module:
+    if kind == "thesis":
+        return nn.Sequential(
+            nn.Linear(n_features, 1000),
+            nn.Sigmoid(),
+            nn.Linear(1000, 1000),
+            nn.Sigmoid(),
+            nn.Linear(1000, n_out),
+        )
+    if kind == "mlp":
+        return nn.Sequential(
+            nn.Linear(n_features, 128),
+            nn.ReLU(inplace=True),
+            nn.Dropout(dropout),
+            nn.Linear(128, n_out),
+        )
+    return nn.Sequential(nn.Dropout(dropout), nn.Linear(n_features, n_out))
+
+
+class TraversabilityNet(nn.Module):
+    """Backbone + head; see the module docstring for the output of each task.
+
+    Use :func:`create_model` to build one. For regression the head's output is scaled by the
+    buffers ``target_mean`` and ``target_std`` (set by the trainer from the training times),
+    so that the net outputs seconds while its last layer works at unit scale.
+    """
+
+    def __init__(
+        self,
+        backbone: nn.Module,
+        n_features: int,
+        *,
+        name: str,
+        task: str,
+        in_chans: int,
+        head: str,
+        dropout: float,
+        build_kwargs: dict,
+    ) -> None:
+        super().__init__()
+        self.name = name
+        self.task = task
+        self.in_chans = in_chans
+        self.head_kind = head
+        self.dropout = dropout
+        self.build_kwargs = dict(build_kwargs)
+        self.backbone = backbone
+        self.head = _make_head(head, n_features, 2 if task == "classification" else 1, dropout)
+        self.register_buffer("target_mean", torch.zeros(()))
+        self.register_buffer("target_std", torch.ones(()))
+        self.register_buffer("logit_adjust", torch.zeros(2))
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        out = self.head(self.backbone(x))
+        if self.task == "regression":
+            return out[:, 0] * self.target_std + self.target_mean
+        return out
+
+    def set_class_weights(self, weights) -> None:
+        """Classification: record the loss' class weights for :meth:`posterior`.
+
+        A net trained with class weights ``w_c`` estimates ``p(c | x) w_c`` (normalised);
+        adding ``-log w_c`` to its logits recovers the posterior under the training data's
+        class balance (logit adjustment), whose 0.5 threshold maximises plain accuracy.
+        """
+        w = torch.as_tensor(weights, dtype=torch.float32).reshape(2)
+        self.logit_adjust.copy_(-torch.log(w.clamp_min(1e-12)))
+
+    def posterior(self, logits: torch.Tensor) -> torch.Tensor:
+        """(B,) probability of "traversable" from :meth:`forward`'s (B, 2) logits."""
+        return torch.softmax(logits + self.logit_adjust.to(logits), dim=1)[:, 1]
+
+    def set_target_scale(self, mean: float, std: float) -> None:
+        """Regression only: the output is ``head * std + mean`` seconds."""
+        self.target_mean.fill_(float(mean))
+        self.target_std.fill_(float(std) if std > 0 else 1.0)
+
+    def config(self) -> dict:
+        """What :func:`create_model` needs to rebuild this net (stored in checkpoints)."""
+        return {
+            "name": self.name,
+            "task": self.task,
+            "in_chans": self.in_chans,
+            "head": self.head_kind,
+            "dropout": self.dropout,
+            "build_kwargs": self.build_kwargs,
+        }
+
+
+def create_model(
+    name: str = DEFAULT_MODEL,
+    task: str = "classification",
+    *,
+    in_chans: int = 1,
+    head: str | None = None,
+    dropout: float = 0.2,
+    weights: str | os.PathLike | None = None,
+    **build_kwargs,
+) -> TraversabilityNet:
+    """Build a registered model.
+
+    Parameters
+    ----------
+    name : str
+        See :func:`available_models`.
+    task : {"classification", "regression"} (or "classify", "regress")
+    in_chans : {1, 2}
+        1: heights; 2: heights and the map's height standard deviation.
+    head : {"thesis", "linear" ("modern"), "mlp"}, optional
+        Default: the model's own (thesis for the timm models, mlp for compact).
+    dropout : float
+        Dropout before the output layer (linear and mlp heads).
+    weights : path, optional
+        Local weights file loaded with :func:`load_weights` (nothing is downloaded).
+    **build_kwargs
+        Passed to the backbone builder (e.g. ``widths=(16, 32, 48)`` for compact).
+
+    Returns
+    -------
+    TraversabilityNet
+        In training mode, on the CPU. Initial weights come from torch's global generator;
+        seed it locally (``torch.random.fork_rng``) for reproducible weights, as the trainer
+        does.
+    """
+    if name not in _REGISTRY:
+        raise UnknownNameError(
+            f"unknown model {name!r}; available: {', '.join(available_models())}"
+        )
+    task = _check_task(task)
+    if in_chans not in (1, 2):
+        raise ConfigError(
+            f"in_chans: expected 1 (heights) or 2 (heights, variance), got {in_chans!r}"
+        )
+    if not 0 <= dropout < 1:
+        raise ConfigError(f"dropout: must lie in [0, 1), got {dropout!r}")
+    entry = _REGISTRY[name]
+    head = _check_head(head or entry.default_head)
+    try:
+        backbone, n_features = entry.builder(in_chans=in_chans, **build_kwargs)
+    except TypeError as exc:
+        raise ConfigError(f"model {name!r}: bad parameters {build_kwargs}: {exc}") from None
+    net = TraversabilityNet(
+        backbone,
+        n_features,
+        name=name,
+        task=task,
+        in_chans=in_chans,
+        head=head,
+        dropout=float(dropout),
+        build_kwargs=build_kwargs,
+    )
+    if weights is not None:
+        load_weights(net, weights)
+    return net
+
+
+# ----------------------------------------------------------------------------------------
+# Local weights
+# ----------------------------------------------------------------------------------------
+
+
+def _load_tensor_dict(path: Path) -> dict:
+    if not path.exists():
+        raise DatasetFormatError("no such file", path=path)
+    try:
+        obj = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as exc:  # pickle, zip and torch errors all mean "not a weights file"
+        first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+        raise DatasetFormatError(
+            f"not a readable torch weights file (corrupt, truncated, or it needs unsafe "
+            f"unpickling, which is refused): {first}",
+            path=path,
+        ) from None
+    if not isinstance(obj, dict):
+        raise DatasetFormatError(f"expected a dict, found {type(obj).__name__}", path=path)
+    return obj
+
+
+def load_weights(net: TraversabilityNet, path: str | os.PathLike) -> dict:
+    """Load a local weights file into ``net`` (``torch.load(weights_only=True)``).
+
+    Accepted: a checkpoint written by :mod:`traversability.train` (its ``model_state``), a
+    full state dict of this net, or a state dict of the backbone alone (as timm or torchvision
+    save ImageNet weights; a classifier in it is ignored). An RGB first convolution is
+    folded into ``in_chans`` channels with timm's ``adapt_input_conv``.
+
+    Returns
+    -------
+    dict
+        ``{"loaded": n_tensors, "part": "model" or "backbone", "adapted": [names]}``.
+
+    Raises
+    ------
+    DatasetFormatError
+        Unreadable file, or weights that do not fit this architecture (fewer than half of
+        the backbone's tensors match by name and shape).
+    """
+    path = Path(path)
+    obj = _load_tensor_dict(path)
+    state = obj.get("model_state", obj)
+    if not isinstance(state, dict) or not all(isinstance(v, torch.Tensor) for v in state.values()):
+        raise DatasetFormatError("expected a state dict of tensors", path=path, field="model_state")
+    own = net.state_dict()
+    if set(state) == set(own) and all(state[k].shape == own[k].shape for k in own):
+        net.load_state_dict(state)
+        return {"loaded": len(state), "part": "model", "adapted": []}
+    prefix = "backbone."
+    bb_state = {k[len(prefix) :]: v for k, v in state.items() if k.startswith(prefix)} or state
+    target = net.backbone.state_dict()
+    picked, adapted = {}, []
+    for k, v in bb_state.items():
+        if k not in target:
+            continue
+        want = target[k]
+        if v.shape == want.shape:
+            picked[k] = v
+        elif v.ndim == 4 and v.shape[0] == want.shape[0] and v.shape[2:] == want.shape[2:]:
+            from timm.models import adapt_input_conv
+
+            picked[k] = adapt_input_conv(want.shape[1], v.float(), base_chans=v.shape[1])
+            adapted.append(k)
+    if len(picked) < 0.5 * len(target):
+        raise DatasetFormatError(
+            f"weights do not fit model {net.name!r}: {len(picked)} of {len(target)} backbone "
+            "tensors match by name and shape",
+            path=path,
+        )
+    net.backbone.load_state_dict(picked, strict=False)
+    return {"loaded": len(picked), "part": "backbone", "adapted": adapted}
+
+
+# ----------------------------------------------------------------------------------------
+# Cost
+# ----------------------------------------------------------------------------------------
+
+
+def count_params(net: nn.Module) -> int:
+    """Number of parameters."""
+    return int(sum(p.numel() for p in net.parameters()))
+
+
+def count_flops(net: nn.Module, input_shape: tuple[int, ...] | None = None) -> int:
+    """Floating-point operations of one forward pass for one strip (2 per multiply-add).
+
+    Counted by :class:`torch.utils.flop_counter.FlopCounterMode` (convolutions, matrix
+    products); element-wise operations are not counted, as usual for such figures.
+
+    Parameters
+    ----------
+    net : nn.Module
+    input_shape : (C, H, W), optional
+        Default ``(net.in_chans, 170, 80)``.
+    """
+    from torch.utils.flop_counter import FlopCounterMode
+
+    if input_shape is None:
+        input_shape = (getattr(net, "in_chans", 1), *STRIP_SHAPE)
+    was_training = net.training
+    net.eval()
+    try:
+        with FlopCounterMode(display=False) as counter, torch.no_grad():
+            net(torch.zeros((1, *input_shape)))
+    finally:
+        net.train(was_training)
+    return int(counter.get_total_flops())
+
+
+def optimize_for_inference(net: TraversabilityNet) -> TraversabilityNet:
+    """A copy of ``net`` in eval mode, channels-last, with each Conv-BatchNorm pair fused.
+
+    The outputs equal ``net.eval()``'s up to float rounding; the copy is for inference only.
+    """
+    from torch.nn.utils.fusion import fuse_conv_bn_eval
+
+    out = copy.deepcopy(net).eval()
+    for mod in out.modules():
+        if isinstance(mod, nn.Sequential):
+            for i in range(len(mod) - 1):
+                a, b = mod[i], mod[i + 1]
+                if isinstance(a, nn.Conv2d) and isinstance(b, nn.BatchNorm2d):
+                    mod[i] = fuse_conv_bn_eval(a, b)
+                    mod[i + 1] = nn.Identity()
+    return out.to(memory_format=torch.channels_last)
