@@ -9,10 +9,14 @@ The last lines check the targets of the models issue.
 Data: ``--dataset strips.h5`` (a StripDataset, e.g. lunar-v0's truth-map strips) or, by
 default, ``--synthetic N`` synthetic strips (traversability.synthetic).
 
-CPU budget: the compact net trains for ``--epochs`` epochs; each large timm model trains
-for ``--budget-s`` seconds per task (a fraction of one epoch on two cores: their full training
-is for a machine with a GPU, ``--device cuda``). The defaults finish in about 20 minutes on an
-idle 2-core machine.
+CPU budget: the compact net trains for ``--epochs`` epochs on the whole training part; each
+large timm model trains for ``--budget-s`` seconds per task on at most ``--large-train``
+strips (a fraction of one epoch on two cores: their full training is for a machine with a
+GPU, ``--device cuda``), and is scored on a stratified subset of ``--large-test`` test strips
+(inception_resnet_v2 alone needs ~20 ms a strip); the compact net is scored on that subset
+too, for the CNN-against-CNN checks. With the defaults (8000 strips, 15 epochs, 45 s) a run
+took 19.3 min on the shared 2-core machine with other jobs running (load 2-3); an idle
+machine needs less (the compact net trains at ~1300 strips/s there).
 
 Run: .venv/bin/python benchmarks/models.py [--synthetic 8000] [--budget-s 45] [--out DIR]
 """

@@ -51,6 +51,7 @@ __all__ = [
     "UPDRegressor",
     "baseline_features",
     "fit_linear_calibration",
+    "height_feature",
     "local_terrain",
     "make_baseline",
     "roughness_indicator",

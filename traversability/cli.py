@@ -134,7 +134,7 @@ def _cmd_train(args: argparse.Namespace) -> int:
     train_idx, test_idx = _split(ds, args)
     result = train_model(ds, cfg, args.out, train_idx=train_idx, resume=args.resume)
     row = evaluate(result.model, ds, test_idx, device=args.device)
-    row.update(time_inference(result.model, min_time_s=1.0, repeats=2))
+    row.update(time_inference(result.model, min_time_s=1.0, repeats=2, device=args.device))
     row["training"] = result.summary()
     write_report([row], args.out, meta=_meta(ds, args, train_idx, test_idx))
     _time_histogram(ds, args.out)

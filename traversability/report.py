@@ -219,7 +219,7 @@ def plot_rmse_bars(rows: Sequence[dict], path, *, title: str | None = None) -> P
     if rows and np.isfinite(rows[0].get("rmse_mean_s", np.nan)):
         ref = rows[0]["rmse_mean_s"]
         ax.axhline(ref, color="tab:red", ls="--", lw=1.2, label=f"predict the mean ({ref:.3f} s)")
-        ax.legend(loc="upper right", fontsize=8)
+        ax.legend(loc="best", fontsize=8)
     for i, v in enumerate(rmse):
         ax.text(i, v, f"{v:.3f}", ha="center", va="bottom", fontsize=7)
     ax.set_xticks(range(len(rows)))

@@ -20,8 +20,9 @@ Determinism: the weights are initialised and dropout drawn from torch's generato
 with ``seed`` inside :func:`torch.random.fork_rng` (the caller's global state is restored
 afterwards); the batch order and the left-right mirroring (the rover and its physics are
 symmetric, so a mirrored strip has the same outcome) come from numpy generators seeded with
-``(seed, epoch)``. Same data, config and seed on the CPU give the same weights, also across
-an interruption and ``resume``.
+``(seed, epoch)``, and the learning rate is a closed-form cosine of the epoch. Same data,
+config and seed on the CPU give the same weights, also across an interruption and
+``resume`` (on CUDA, kernels and the GPU's generator make runs close but not bitwise equal).
 
 Checkpoints (``out_dir/last.pt`` every epoch, ``out_dir/best.pt`` at each improvement) are
 dicts of tensors and plain values, written atomically and read back with
@@ -427,7 +428,8 @@ def train_model(
     if cfg.task == "classification" and cfg.class_weight == "balanced":
         counts = np.bincount(tr_view.y.numpy(), minlength=2).astype(float)
         class_weights = [float(len(tr_view) / (2 * c)) if c else 0.0 for c in counts]
-    loss_fn = _loss_fn(cfg.task, class_weights)
+    loss_fn = _loss_fn(cfg.task, class_weights).to(device)
+    val_loss_fn = _loss_fn(cfg.task, class_weights)  # validation outputs come back to the CPU
     fingerprint = dataset_fingerprint(ds)
     identity = {**cfg.identity(), "train_rows": hashlib.sha1(idx.tobytes()).hexdigest()}
 
@@ -524,7 +526,7 @@ def train_model(
                 ):
                     out_of_time = True
                     break
-            val_loss, val_metric = _val_scores(net, va_view, loss_fn, 512, device)
+            val_loss, val_metric = _val_scores(net, va_view, val_loss_fn, 512, device)
             history.append(
                 {
                     "epoch": epoch,

@@ -216,3 +216,18 @@ def test_subset_and_summary(small_strips):
 def test_time_histogram_png(tmp_path, small_strips):
     out = plot_time_histogram(small_strips, tmp_path / "t.png")
     assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_package_reexports_every_public_name():
+    import importlib
+
+    import traversability
+
+    for mod in ("dataset", "synthetic", "baselines", "models", "train", "report"):
+        names = importlib.import_module(f"traversability.{mod}").__all__
+        missing = sorted(set(names) - set(traversability.__all__))
+        assert not missing, f"{mod}: {missing}"
+        for name in names:
+            assert getattr(traversability, name) is getattr(
+                importlib.import_module(f"traversability.{mod}"), name
+            )

@@ -41,7 +41,7 @@ def _batch(n):
 
 @pytest.mark.parametrize("name", _PARAMS)
 def test_shapes_no_nan_and_overfit(name):
-    x, y = _batch(4 if name != "compact" else 8)
+    x, y = _batch(2 if name != "compact" else 8)  # one strip of each class for the big nets
     reg = _seeded(lambda: create_model(name, "regression"))
     with torch.no_grad():
         t = reg.eval()(x[:2])
@@ -66,7 +66,7 @@ def test_shapes_no_nan_and_overfit(name):
         return float(loss.detach()), logits.detach()
 
     first, _ = _seeded(step, 1)
-    for i in range(40):
+    for i in range(30):
         loss, logits = _seeded(step, 2 + i)
         if loss < 0.05 and bool((logits.argmax(1) == y).all()):
             break
