@@ -9,11 +9,15 @@
   lunar-v0 at 3 cm.
 - ``mapping_fill``: Algorithm 4 (fast) on a lunar-v0-sized map at 5 cm; the reference on a
   100 x 100 crop, checked equal.
-- ``mapping_drift``: map RMSE against perturbed-truth drift on the synthetic loop terrain
-  (lunar-small-v0 waits for the simulator).
+- ``mapping_drift``: map RMSE against perturbed-truth drift on the synthetic loop terrain.
+- ``mapping_drift_sim``: the same on lunar-small-v0: a short kinematic exploration
+  (data/worlds/explore-quick.toml, first 4 lanes) simulated with ``locmap.sim.explore``,
+  perturbed truth at drift_xy_per_m 0, 0.01, 0.03, 0.1 (yaw a tenth), ATE RMSE and map
+  RMSE / bias / p95 / coverage against the world's truth height map.
 Every row carries ``peak_rss_mb``, the process's peak resident memory during its part.
 
-Run: .venv/bin/python benchmarks/mapping.py [--quick] [--only grid ...]
+Run: .venv/bin/python -m benchmarks.mapping [--quick] [--only grid ...] (--only drift_sim: the
+lunar-small-v0 drift table alone, about a minute)
 """
 
 from __future__ import annotations
@@ -37,7 +41,7 @@ def main() -> None:
     parser.add_argument(
         "--only",
         action="append",
-        choices=("grid", "octree", "octree_tile", "fill", "drift"),
+        choices=("grid", "octree", "octree_tile", "fill", "drift", "drift_sim"),
         help="run only these parts (repeatable)",
     )
     args = parser.parse_args()

@@ -1,9 +1,10 @@
 """Benchmarks of the mapping stack (``benchmarks/mapping.py``, ``locmap bench mapping``).
 
-Each function returns JSON-ready dicts. Until the simulator lands, the inputs are synthetic:
-depth frames ray-cast from :mod:`mapping.synthetic` over the synthetic loop world's terrain
-(plus Gaussian bumps off the path), and the lunar-v0-sized numbers are for a map of that
-size, not for the lunar world itself.
+Each function returns JSON-ready dicts. The speed benchmarks use synthetic input: depth
+frames ray-cast from :mod:`mapping.synthetic` over the synthetic loop world's terrain (plus
+Gaussian bumps off the path), and the lunar-v0-sized numbers are for a map of that size, not
+for the lunar world itself. :func:`bench_drift_sim` runs the simulator (a short
+lunar-small-v0 exploration) for the drift-to-map-error table.
 """
 
 from __future__ import annotations
@@ -17,6 +18,7 @@ import numpy as np
 
 __all__ = [
     "bench_drift",
+    "bench_drift_sim",
     "bench_fill",
     "bench_grid",
     "bench_octree",
@@ -115,16 +117,28 @@ def bench_grid(n_frames: int = 20, shape: tuple[int, int] = (240, 320)) -> list[
                 "peak_rss_mb": peak_rss_mb(),
             }
         )
+    # the variance model's cost, measured in the same run (the machine may be shared)
+    base = rows[0]
+    for r in rows[1:]:
+        r["ratio_vs_no_pose_cov"] = r["points_per_s"] / base["points_per_s"]
+        r["cpu_ratio_vs_no_pose_cov"] = r["points_per_cpu_s"] / base["points_per_cpu_s"]
     return rows
 
 
-def bench_octree(n_frames: int = 10, shape: tuple[int, int] = (240, 320)) -> list[dict]:
-    """Octree backend: integration and Algorithm 2 read-out (both engines), 3 cm voxels."""
+def bench_octree(
+    n_frames: int = 10, shape: tuple[int, int] = (240, 320), small_budget_mb: float = 1.0
+) -> list[dict]:
+    """Octree backend: integration and Algorithm 2 read-out (both engines), 3 cm voxels.
+
+    A third run (numpy engine) has a ``small_budget_mb`` memory budget, below what the
+    store needs: it spills submaps to disk; its row says whether the map is the same.
+    """
     from mapping.build import HeightMapBuilder
 
     frames, K, T_bc = _frames(n_frames, shape, seed=1)
     rows = []
-    for engine in ("numpy", "open3d"):
+    maps = {}
+    for engine, budget in (("numpy", 1024.0), ("open3d", 1024.0), ("numpy", small_budget_mb)):
         b = HeightMapBuilder(
             (-15, 15, -15, 15),
             0.03,
@@ -133,38 +147,53 @@ def bench_octree(n_frames: int = 10, shape: tuple[int, int] = (240, 320)) -> lis
             engine=engine,
             min_depth=0.5,
             max_depth=5.0,
+            memory_budget_mb=budget,
         )
         t0, c0 = time.perf_counter(), time.process_time()
         for d, T_wb in frames:
             b.integrate_frame(d, K, T_wb @ T_bc)
         t_int, c_int = time.perf_counter() - t0, time.process_time() - c0
         t0, c0 = time.perf_counter(), time.process_time()
-        b.height_map()
+        hm = b.height_map()
         t_read, c_read = time.perf_counter() - t0, time.process_time() - c0
         n_pts = b.stats["points_in"] + b.stats["points_out_of_bounds"]
         st = b.backend_stats
-        store = b.accumulator.store
-        columns = len(np.unique(store.keys // store.shape[2]))
-        rows.append(
-            {
-                "bench": "mapping_octree",
-                "engine": engine,
-                "voxel_size": 0.03,
-                "frames": n_frames,
-                "points": n_pts,
-                "integrate_s": t_int,
-                "readout_s": t_read,
-                "integrate_points_per_s": n_pts / t_int,
-                "points_per_s": n_pts / (t_int + t_read),
-                "points_per_cpu_s": n_pts / (c_int + c_read),
-                "voxels": st["voxels"],
-                "voxels_per_column": st["voxels"] / max(columns, 1),
-                "nodes": st["nodes"],
-                "merged_free_nodes": st["merged_free_nodes"],
-                "tiles": st["tiles"],
-                "peak_rss_mb": peak_rss_mb(),
-            }
-        )
+        columns = st["voxels"] / max(int(np.count_nonzero(hm.known_mask)), 1)
+        row = {
+            "bench": "mapping_octree",
+            "engine": engine,
+            "voxel_size": 0.03,
+            "frames": n_frames,
+            "points": n_pts,
+            "integrate_s": t_int,
+            "readout_s": t_read,
+            "integrate_points_per_s": n_pts / t_int,
+            "points_per_s": n_pts / (t_int + t_read),
+            "points_per_cpu_s": n_pts / (c_int + c_read),
+            "voxels": st["voxels"],
+            "voxels_per_known_cell": columns,
+            "nodes": st["nodes"],
+            "merged_free_nodes": st["merged_free_nodes"],
+            "tiles": st["tiles"],
+            "memory_budget_mb": st["memory_budget_mb"],
+            "store_peak_mb": st["store_peak_mb"],
+            "largest_scan_mb": st["largest_scan_mb"],
+            "spills": st["spills"],
+            "spilled_mb": st["spilled_mb"],
+            "submaps": st["submaps"],
+            "peak_rss_mb": peak_rss_mb(),
+        }
+        if budget != 1024.0:
+            ref = maps[engine]
+            row["same_map_as_1024_mb"] = bool(
+                np.array_equal(hm.z, ref.z, equal_nan=True)
+                and all(
+                    np.array_equal(hm.layers[k], ref.layers[k], equal_nan=True) for k in ref.layers
+                )
+            )
+        else:
+            maps[engine] = hm
+        rows.append(row)
     return rows
 
 
@@ -353,7 +382,116 @@ def bench_drift(
                     "map_p95_abs_m": float(np.mean([e.p95_abs for e in errs])),
                     "coverage": float(np.mean([e.coverage for e in errs])),
                     "mean_variance_m2": float(np.mean(vars_)),
-                    "world": "synthetic-loop + bumps (lunar-small-v0 waits for the simulator)",
+                    "world": "synthetic-loop + bumps (lunar-small-v0: mapping_drift_sim)",
+                }
+            )
+    return rows
+
+
+def bench_drift_sim(
+    world: str = "lunar-small-v0",
+    levels: Sequence[float] = (0.0, 0.01, 0.03, 0.1),
+    seeds: Sequence[int] = (0, 1, 2),
+    explore_seed: int = 0,
+    max_lanes: int = 4,
+    explore_config: str | None = None,
+    backends: Sequence[str] = ("grid",),
+    resolution: float = 0.05,
+) -> list[dict]:
+    """Map error against perturbed-truth drift on a simulated world (the study's first points).
+
+    A short kinematic exploration of ``world`` (``data/worlds/explore-quick.toml``, only its
+    first ``max_lanes`` lanes, no RSSI survey) gives the log; perturbed truth with
+    ``drift_xy_per_m = level``, ``drift_yaw_per_m = level / 10`` and
+    ``drift_yaw_per_rad = level`` (level 0 is the truth) places its depth frames; the map
+    (5 cm, over the world's area, not filled) is scored against the world's truth height
+    map (3 cm, sampled bilinearly at the map's cell centres by
+    :func:`mapping.metrics.map_error`) over the measured cells. ``coverage`` is measured
+    cells / the world's cells; ``coverage_seen`` is relative to the cells the truth-posed
+    map measured.
+    """
+    import dataclasses
+    from pathlib import Path
+
+    from locmap.config import load_config
+    from locmap.localization import make_localizer, run_localizer
+    from locmap.metrics import ate
+    from locmap.sim.explore import ExploreConfig, explore
+    from locmap.sim.terrain import get_terrain
+    from mapping.build import MapConfig, build_map
+    from mapping.metrics import map_error
+
+    if explore_config is None:
+        explore_config = str(
+            Path(__file__).resolve().parent.parent / "data" / "worlds" / "explore-quick.toml"
+        )
+    cfg = load_config(explore_config, ExploreConfig)
+    cfg = dataclasses.replace(
+        cfg, max_lanes=max_lanes, survey=dataclasses.replace(cfg.survey, enabled=False)
+    )
+    t0 = time.perf_counter()
+    run = explore(world, explore_seed, cfg, progress=False)
+    t_explore = time.perf_counter() - t0
+    log = run.log
+    terrain = get_terrain(world)
+    truth = terrain.truth()
+    x0, y0 = truth.origin_xy
+    bounds = (x0, x0 + truth.cols * truth.resolution, y0, y0 + truth.rows * truth.resolution)
+    truth_traj = log.truth_trajectory()
+    rows = []
+    for backend in backends:
+        mcfg = MapConfig(
+            resolution=resolution,
+            backend=backend,
+            bounds=bounds,
+            fill=False,
+            engine="numpy",
+            voxel_size=0.03,
+        )
+        seen = None
+        for level in levels:
+            errs, errs_seen, ates, vars_, t_maps, covs_seen = [], [], [], [], [], []
+            for seed in seeds if level > 0 else seeds[:1]:  # level 0 is deterministic
+                loc = make_localizer(
+                    "perturbed-truth",
+                    drift_xy_per_m=level,
+                    drift_yaw_per_m=level / 10.0,
+                    drift_yaw_per_rad=level,
+                )
+                traj, covs = run_localizer(log, loc, seed=seed, progress=False)
+                t1 = time.perf_counter()
+                res = build_map(log, traj, mcfg, covariances=covs, progress=False)
+                t_maps.append(time.perf_counter() - t1)
+                hm = res.height_map
+                if seen is None:
+                    seen = hm.known_mask.copy()  # what the truth-posed map measured
+                errs.append(map_error(hm, truth, include_filled=False))
+                errs_seen.append(map_error(hm, truth, seen, include_filled=False))
+                covs_seen.append(errs_seen[-1].coverage)
+                ates.append(ate(traj, truth_traj).rmse)
+                vars_.append(float(np.nanmean(hm.layers["variance"])))
+            rows.append(
+                {
+                    "bench": "mapping_drift_sim",
+                    "world": world,
+                    "backend": backend,
+                    "resolution": resolution,
+                    "drift_xy_per_m": level,
+                    "drift_yaw_per_m": level / 10.0,
+                    "drift_yaw_per_rad": level,
+                    "seeds": list(seeds if level > 0 else seeds[:1]),
+                    "distance_m": run.stats["distance_m"],
+                    "frames": run.stats["frames"],
+                    "ate_rmse_m": float(np.mean(ates)),
+                    "map_rmse_m": float(np.mean([e.rmse for e in errs])),
+                    "map_bias_m": float(np.mean([e.bias for e in errs])),
+                    "map_p95_abs_m": float(np.mean([e.p95_abs for e in errs])),
+                    "coverage": float(np.mean([e.coverage for e in errs])),
+                    "coverage_seen": float(np.mean(covs_seen)),
+                    "mean_variance_m2": float(np.mean(vars_)),
+                    "explore_s": t_explore,
+                    "map_s": float(np.mean(t_maps)),
+                    "peak_rss_mb": peak_rss_mb(),
                 }
             )
     return rows
@@ -370,6 +508,11 @@ def run_all(*, quick: bool = False, only: Sequence[str] | None = None) -> Iterat
             bench_drift(levels=(0.0, 0.05), seeds=(0,), n_steps=150, backends=("grid",))
             if quick
             else bench_drift()
+        ),
+        "drift_sim": lambda: (
+            bench_drift_sim(levels=(0.0, 0.03), seeds=(0,), max_lanes=1)
+            if quick
+            else bench_drift_sim()
         ),
     }
     for name, fn in parts.items():

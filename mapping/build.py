@@ -37,9 +37,8 @@ from mapping.grid import (
     R200_DEPTH_SIGMA,
     GridAccumulator,
     check_bounds,
+    point_height_variances,
     pose_cov_to_world,
-    pose_height_sigma,
-    sensor_height_variance,
 )
 from mapping.octree import OctreeAccumulator
 
@@ -178,6 +177,9 @@ class HeightMapBuilder:
         Grid backend options (see :class:`MapConfig`).
     voxel_size, free_band, free_ray_step, memory_budget_mb, surface, engine, prune_levels
         Octree backend options (see :class:`~mapping.octree.OctreeAccumulator`).
+    variance_dtype : {"float32", "float64"}
+        Grid backend: working precision of the per-point variance model (heights are summed
+        in float64 either way; float32 changes the map by ~1e-7 relative and is faster).
 
     Notes
     -----
@@ -210,6 +212,7 @@ class HeightMapBuilder:
         surface: str = "top",
         engine: str = "open3d",
         prune_levels: int = 3,
+        variance_dtype: str = "float32",
     ) -> None:
         if backend not in BACKENDS:
             raise InputError(f"backend: expected one of {BACKENDS}, got {backend!r}")
@@ -227,6 +230,11 @@ class HeightMapBuilder:
         self.max_slope = float(max_slope)
         if height not in ("weighted", "max", "min"):
             raise InputError(f"height: expected 'weighted', 'max' or 'min', got {height!r}")
+        if variance_dtype not in ("float32", "float64"):
+            raise InputError(
+                f"variance_dtype: expected 'float32' or 'float64', got {variance_dtype!r}"
+            )
+        self.variance_dtype = np.dtype(variance_dtype)
         if backend == "grid":
             self._acc: GridAccumulator | OctreeAccumulator = GridAccumulator(
                 self.bounds, self.resolution, z_range=z_range, min_variance=min_variance
@@ -381,13 +389,20 @@ class HeightMapBuilder:
             if grid and cov is not None:
                 slopes = _normal_slopes(pts, self.max_slope, self.voxel_down or self.resolution)
         elif grid and cov is not None:
-            slopes = surface_slopes(fp.image, fp.valid, self.max_slope)
+            slopes = surface_slopes(fp.image, fp.valid, self.max_slope, dtype=self.variance_dtype)
         if grid:
-            var_s = sensor_height_variance(depth_m, dirs, self.depth_sigma, slopes)
-            sig_p = None
-            if cov is not None:
-                cov_w = pose_cov_to_world(cov, T_base)
-                sig_p = pose_height_sigma(pts, T_base[:3, 3], cov_w, slopes)
+            # one fused pass (mapping.grid.point_height_variances; the plain references are
+            # sensor_height_variance and pose_height_sigma, which the tests compare it with)
+            var_s, sig_p = point_height_variances(
+                pts,
+                T_base[:3, 3],
+                None if cov is None else pose_cov_to_world(cov, T_base),
+                slopes,
+                depth_m=depth_m,
+                dirs=dirs,
+                depth_sigma=self.depth_sigma,
+                dtype=self.variance_dtype,
+            )
             n_in, n_out = self._acc.add(pts, var_s, sig_p)
         else:
             n_in, n_out = self._acc.add(pts, fp.origin)

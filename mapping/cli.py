@@ -192,13 +192,14 @@ def configure_bench_mapping(parser: argparse.ArgumentParser):
     parser.description = (
         "Benchmarks of the mapping stack, one JSON object per line: grid and octree points/s "
         "(transform included), hole filling on a lunar-v0-sized map at 5 cm, peak memory, "
-        "and map RMSE against perturbed-truth drift on a synthetic terrain."
+        "and map RMSE against perturbed-truth drift on a synthetic terrain and on a short "
+        "lunar-small-v0 exploration (drift_sim)."
     )
     parser.add_argument("--quick", action="store_true", help="smaller sizes (a smoke run)")
     parser.add_argument(
         "--only",
         action="append",
-        choices=("grid", "octree", "octree_tile", "fill", "drift"),
+        choices=("grid", "octree", "octree_tile", "fill", "drift", "drift_sim"),
         help="run only these parts (repeatable)",
     )
     return _cmd_bench

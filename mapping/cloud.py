@@ -138,12 +138,13 @@ def pixel_rays(K, shape: tuple[int, int], stride: int = 1) -> np.ndarray:
 
 def _depth_metres(depth: np.ndarray, stride: int) -> np.ndarray:
     d = depth[::stride, ::stride] if stride > 1 else depth
+    # np.copyto with a mask: a boolean-indexed assignment costs ~10x more per pixel
     if d.dtype.kind in "ui":
-        out = d.astype(np.float64) * MM_TO_M
-        out[d == 0] = np.nan
+        out = np.multiply(d, MM_TO_M, dtype=np.float64)
+        np.copyto(out, np.nan, where=d == 0)
         return out
     out = d.astype(np.float64, copy=True)
-    out[~(out > 0)] = np.nan  # NaN, <= 0 and -inf: no return
+    np.copyto(out, np.nan, where=~(out > 0))  # NaN, <= 0 and -inf: no return
     return out
 
 
@@ -210,7 +211,8 @@ class FramePoints:
     Attributes
     ----------
     points : (N, 3) float64
-        World points of the valid pixels, row-major pixel order.
+        World points of the valid pixels, row-major pixel order (a column-major array:
+        each coordinate is contiguous).
     depth_m : (N,) float64
         Their depth along the optical axis.
     dirs : (N, 3) float64
@@ -221,7 +223,7 @@ class FramePoints:
         Which pixels (of the strided image) gave the points.
     image : (3, H', W') float64 or None
         World x, y, z of each pixel as three images, NaN at invalid pixels (kept for slope
-        estimates).
+        estimates); read-only (it may share memory with ``points``).
     n_pixels : int
         Pixels looked at; ``n_pixels - len(points)`` had no usable return.
     """
@@ -275,8 +277,12 @@ def frame_points(
     d = _depth_metres(depth, stride)
     valid = _valid_depth(d, min_depth, max_depth)
     R, t = T[:3, :3], T[:3, 3]
-    # Column arrays throughout: selecting rows of an (N, 3) array with a mask, or a matmul
-    # with a strided 3x3 view, each cost more than the whole transform.
+    # Column arrays throughout: the points and rays live in (3, N) buffers and are handed out
+    # as their (N, 3) transposes, so every per-axis pass (here, in the grid's cell lookup and
+    # in the variance model) runs over contiguous memory, and the world-point image for the
+    # slopes is a view of the same buffer when every pixel is valid. Selecting rows of an
+    # (N, 3) array with a mask, or a matmul with a strided 3x3 view, each cost more than the
+    # whole transform.
     flat_valid = valid.ravel()
     sel = None if flat_valid.all() else np.flatnonzero(flat_valid)
     rx = rays[..., 0].ravel()
@@ -285,25 +291,27 @@ def frame_points(
     if sel is not None:
         rx, ry, dm = rx.take(sel), ry.take(sel), dm.take(sel)
     n = len(dm)
-    dirs = np.empty((n, 3))
-    points = np.empty((n, 3))
+    dirs_t = np.empty((3, n))
+    points_t = np.empty((3, n))
     for i in range(3):
         # world ray = R @ (x, y, 1)
-        col = dirs[:, i]
+        col = dirs_t[i]
         np.multiply(rx, R[i, 0], out=col)
         col += ry * R[i, 1]
         col += R[i, 2]
-        np.multiply(col, dm, out=points[:, i])
-        points[:, i] += t[i]
+        np.multiply(col, dm, out=points_t[i])
+        points_t[i] += t[i]
     image = None
     if keep_image:
-        image = np.full((3, flat_valid.size), np.nan)
         if sel is None:
-            image[:] = points.T
+            image = points_t.reshape(3, *valid.shape)
+            image.flags.writeable = False  # a view of the points: not to be written through
         else:
-            for i in range(3):
-                image[i, sel] = points[:, i]
-        image = image.reshape(3, *valid.shape)
+            image = np.full((3, flat_valid.size), np.nan)
+            image[:, sel] = points_t
+            image = image.reshape(3, *valid.shape)
+            image.flags.writeable = False
+    points, dirs = points_t.T, dirs_t.T
     return FramePoints(
         points=points,
         depth_m=dm,
@@ -330,7 +338,9 @@ def depth_to_world(
     ).points
 
 
-def surface_slopes(image: np.ndarray, valid: np.ndarray, max_slope: float = 1.0) -> np.ndarray:
+def surface_slopes(
+    image: np.ndarray, valid: np.ndarray, max_slope: float = 1.0, *, dtype=np.float64
+) -> np.ndarray:
     """Terrain gradient ``(dz/dx, dz/dy)`` at each valid pixel, from the world-point images.
 
     The surface normal is the cross product of the image-space differences of the world
@@ -345,51 +355,101 @@ def surface_slopes(image: np.ndarray, valid: np.ndarray, max_slope: float = 1.0)
     valid : (H, W) bool
     max_slope : float
         Largest gradient magnitude returned.
+    dtype : numpy dtype
+        Precision of the normals and the result (float32 for the variance model's fast
+        path); the differences of the world coordinates are always taken in float64.
 
     Returns
     -------
-    (N, 2) float64
+    (N, 2) dtype
         For the valid pixels in row-major order; 0 where no neighbour was valid.
     """
+    image = np.asarray(image, dtype=np.float64)
+    valid = np.asarray(valid, dtype=bool)
+    if image.ndim != 3 or image.shape[0] != 3 or image.shape[1:] != valid.shape:
+        raise InputError(
+            f"image, valid: expected (3, H, W) and (H, W), got {image.shape} and {valid.shape}"
+        )
     all_valid = bool(valid.all())
+    _, h, w = image.shape
+    flat = image.reshape(3, -1)
 
-    def diff(axis: int) -> np.ndarray:
-        # forward differences of the three images at once, backward at the far border;
-        # next to a missing pixel (NaN) the backward difference stands in
-        d = np.empty_like(image)
-        lead = [slice(None)] * 3
-        ahead, behind, last, prev = (list(lead) for _ in range(4))
-        ahead[axis], behind[axis] = slice(1, None), slice(None, -1)
-        last[axis], prev[axis] = -1, -2
-        np.subtract(image[tuple(ahead)], image[tuple(behind)], out=d[tuple(behind)])
-        d[tuple(last)] = d[tuple(prev)]
-        if not all_valid:
-            back = np.full_like(image, np.nan)
-            back[tuple(ahead)] = d[tuple(behind)]
-            bad = np.isnan(d)
-            d[bad] = back[bad]
+    def diff(step: int, n: int, along_u: bool) -> np.ndarray:
+        # Forward differences of the three images at once, backward at the far border. Along
+        # u they are taken on the flattened images (a shift by one element: 4x faster than
+        # the strided column slices; the wrapped last column is then overwritten).
+        d = np.empty(flat.shape, dtype)
+        if n < 2:
+            d.fill(np.nan)
+            return d
+        np.subtract(flat[:, step:], flat[:, :-step], out=d[:, :-step], casting="same_kind")
+        d3 = d.reshape(3, h, w)
+        if along_u:
+            d3[:, :, -1] = d3[:, :, -2]
+        else:
+            d3[:, -1, :] = d3[:, -2, :]
+        if not all_valid and n > 2:
+            # a valid pixel (not on the border) whose forward neighbour is missing (NaN)
+            # takes the backward difference (NaN too when that one is missing as well: the
+            # slope becomes 0 below); few pixels, so by index
+            if along_u:
+                need = valid[:, 1:-1] & ~valid[:, 2:]
+                r, c = np.nonzero(need)
+                idx = r * w + (c + 1)
+            else:
+                need = valid[1:-1, :] & ~valid[2:, :]
+                r, c = np.nonzero(need)
+                idx = (r + 1) * w + c
+            if len(idx):
+                d[:, idx] = flat[:, idx] - flat[:, idx - step]
         return d
 
-    du = diff(2)
-    dv = diff(1)
-    nx = du[1] * dv[2] - du[2] * dv[1]
-    ny = du[2] * dv[0] - du[0] * dv[2]
-    nz = du[0] * dv[1] - du[1] * dv[0]
-    if all_valid:
-        nx, ny, nz = nx.ravel(), ny.ravel(), nz.ravel()
-    else:
-        sel = np.flatnonzero(valid.ravel())
-        nx, ny, nz = nx.ravel().take(sel), ny.ravel().take(sel), nz.ravel().take(sel)
-    g = np.empty((len(nz), 2))
-    with np.errstate(invalid="ignore", divide="ignore"):
-        np.divide(-nx, nz, out=g[:, 0])
-        np.divide(-ny, nz, out=g[:, 1])
-    g[~np.isfinite(g)] = 0.0
-    mag = np.hypot(g[:, 0], g[:, 1])
-    big = mag > max_slope
-    if np.any(big):
-        g[big] *= (max_slope / mag[big])[:, None]
-    return g
+    du = diff(1, w, True).reshape(3, h, w)
+    dv = diff(w, h, False).reshape(3, h, w)
+    # the normal du x dv, one component at a time into a reused buffer
+    shape = valid.shape
+    flat_sel = None if all_valid else np.flatnonzero(valid.ravel())
+    n_out = valid.size if all_valid else len(flat_sel)
+    normal = np.empty((3, n_out), dtype)
+    tmp = np.empty(shape, dtype)
+    full = np.empty(shape, dtype)
+    for k, (a, b) in enumerate(((1, 2), (2, 0), (0, 1))):
+        np.multiply(du[a], dv[b], out=full)
+        np.multiply(du[b], dv[a], out=tmp)
+        full -= tmp
+        if flat_sel is None:
+            normal[k] = full.ravel()
+        else:
+            full.ravel().take(flat_sel, out=normal[k])
+    nx, ny, nz = normal
+    # g = -(nx, ny) / nz, written straight into the (2, N) buffer handed out as (N, 2); the
+    # clip to max_slope as whole-array passes (on noisy depth most pixels can need it)
+    g = np.empty((2, n_out), dtype)
+    mx = float(max_slope)
+    with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
+        np.divide(-1.0, nz, out=nz)
+        np.multiply(nx, nz, out=g[0])
+        np.multiply(ny, nz, out=g[1])
+        m2 = nx  # reuse: |g|^2
+        np.multiply(g[0], g[0], out=m2)
+        np.multiply(g[1], g[1], out=ny)
+        m2 += ny
+        if bool(np.all(m2 <= mx * mx)):  # every slope finite and within max_slope
+            return g.T
+        odd = np.flatnonzero(~np.isfinite(m2))  # no valid neighbour, a degenerate normal
+        g_odd = g[:, odd]
+        scale = np.sqrt(m2, out=m2)
+        np.divide(mx, scale, out=scale)
+        np.minimum(scale, 1.0, out=scale)  # 0 / 0 -> inf -> 1: a flat pixel stays flat
+        g *= scale
+    if len(odd):
+        # as written: non-finite components become 0, then the magnitude is clipped
+        g_odd[~np.isfinite(g_odd)] = 0.0
+        mag = np.hypot(g_odd[0], g_odd[1])
+        big = mag > mx
+        g_odd[:, big] *= mx / mag[big]
+        g[:, odd] = g_odd
+    return g.T
 
 
 # ----------------------------------------------------------------------------- Open3D

@@ -42,6 +42,7 @@ __all__ = [
     "GridAccumulator",
     "check_bounds",
     "grid_shape",
+    "point_height_variances",
     "pose_cov_to_world",
     "pose_height_sigma",
     "sensor_height_variance",
@@ -181,6 +182,135 @@ def sensor_height_variance(
     if slopes is not None:
         lever -= slopes[:, 0] * dirs[:, 0] + slopes[:, 1] * dirs[:, 1]
     return (lever * sigma) ** 2
+
+
+#: Signs that turn ``a = (m, r x m)`` with ``m = (-g_x, -g_y, 1)`` into the sign-free
+#: ``(g_x, g_y, 1, r_y + r_z g_y, r_x + r_z g_x, r_y g_x - r_x g_y)``; the covariance takes
+#: them instead (``D C D``), so no per-point negation is needed.
+_A_SIGNS = np.array([-1.0, -1.0, 1.0, 1.0, -1.0, 1.0])
+
+
+def point_height_variances(
+    points: np.ndarray,
+    pivot,
+    cov_world: np.ndarray | None,
+    slopes: np.ndarray | None = None,
+    *,
+    depth_m: np.ndarray | None = None,
+    dirs: np.ndarray | None = None,
+    depth_sigma: tuple[float, float, float] | None = R200_DEPTH_SIGMA,
+    dtype=np.float32,
+) -> tuple[np.ndarray | None, np.ndarray | None]:
+    """Both parts of the height-variance model in one pass (a frame's hot path).
+
+    The same quantities as :func:`sensor_height_variance` and :func:`pose_height_sigma`
+    (which stay as the plain references), computed with in-place operations on contiguous
+    ``dtype`` buffers: the pose part as ``sum_i a_i (C_ii a_i + 2 sum_{j>i} C_ij a_j)``
+    over the non-zero entries of the covariance, the constant ``a_z = 1`` folded into the
+    coefficients. float32 (the default) keeps relative errors near 1e-7 of the sum of
+    the absolute terms, far below what the variance model itself can claim; the map's
+    heights are accumulated in float64 either way.
+
+    Parameters
+    ----------
+    points : (N, 3) float64
+        World points.
+    pivot : (3,) array_like
+        Where the rotation error acts (the base position).
+    cov_world : (6, 6) float64 or None
+        From :func:`pose_cov_to_world`; None = no pose part.
+    slopes : (N, 2) float64, optional
+        Terrain gradient per point; None = flat.
+    depth_m : (N,) float64, optional
+        Depth along the optical axis (needed for the sensor part).
+    dirs : (N, 3) float64, optional
+        World unit-depth rays (needed for the sensor part).
+    depth_sigma : (a, b, c) or None
+        Depth noise model; None = no sensor part.
+    dtype : numpy dtype
+        Working precision (float32 or float64).
+
+    Returns
+    -------
+    var_sensor : (N,) dtype or None
+    sigma_pose : (N,) dtype or None
+    """
+    n = len(points)
+    dtype = np.dtype(dtype)
+    gx = gy = None
+    if slopes is not None:
+        gx = np.asarray(slopes[:, 0], dtype=dtype)
+        gy = np.asarray(slopes[:, 1], dtype=dtype)
+
+    var_s = None
+    if depth_sigma is not None and depth_m is not None and dirs is not None:
+        sa, sb, sc = (float(v) for v in depth_sigma)
+        sig = np.empty(n, dtype)
+        np.subtract(depth_m, sc, out=sig, casting="same_kind")
+        sig *= sig
+        sig *= sb
+        sig += sa
+        lever = np.asarray(dirs[:, 2], dtype=dtype).copy()
+        if gx is not None:
+            tmp = np.empty(n, dtype)
+            np.multiply(gx, dirs[:, 0], out=tmp, casting="same_kind")
+            lever -= tmp
+            np.multiply(gy, dirs[:, 1], out=tmp, casting="same_kind")
+            lever -= tmp
+        lever *= sig
+        lever *= lever
+        var_s = lever
+
+    sig_p = None
+    if cov_world is not None:
+        # Python floats: a numpy float64 scalar would promote every float32 pass to float64
+        # with a cast (NEP 50)
+        Cw = np.asarray(cov_world, dtype=np.float64)
+        C = (0.5 * (Cw + Cw.T) * np.outer(_A_SIGNS, _A_SIGNS)).tolist()  # a C a^T: symmetric
+        px, py, pz = (float(v) for v in np.asarray(pivot, dtype=np.float64))
+        # differences in float64 (world coordinates are large), stored in ``dtype``
+        rx, ry = np.empty(n, dtype), np.empty(n, dtype)
+        np.subtract(points[:, 0], px, out=rx, casting="same_kind")
+        np.subtract(points[:, 1], py, out=ry, casting="same_kind")
+        nonzero = [any(c != 0.0 for c in C[i]) for i in range(6)]
+        a: list = [None, None, None, ry, rx, None]  # index 2 is the constant 1
+        if gx is not None:
+            # only the components the covariance reaches (a planar x, y, yaw covariance
+            # needs neither a_3 nor a_4)
+            a[0], a[1] = gx, gy
+            if nonzero[3] or nonzero[4]:
+                rz = np.empty(n, dtype)
+                np.subtract(points[:, 2], pz, out=rz, casting="same_kind")
+                if nonzero[3]:
+                    a[3] = np.multiply(rz, gy)
+                    a[3] += ry
+                if nonzero[4]:
+                    a[4] = np.multiply(rz, gx)
+                    a[4] += rx
+            if nonzero[5]:
+                a5 = np.multiply(ry, gx)
+                a5 -= np.multiply(rx, gy, out=np.empty(n, dtype))
+                a[5] = a5
+        active = [i for i in range(6) if a[i] is not None and nonzero[i]]
+        var = np.empty(n, dtype)
+        var.fill(C[2][2])
+        t = np.empty(n, dtype)
+        tmp = np.empty(n, dtype)
+        for k, i in enumerate(active):
+            # t = C_ii a_i + 2 C_i2 + 2 sum_{j > i} C_ij a_j ; var += a_i t
+            Ci = C[i]
+            np.multiply(a[i], Ci[i], out=t)
+            if Ci[2] != 0.0:
+                t += 2.0 * Ci[2]
+            for j in active[k + 1 :]:
+                if Ci[j] != 0.0:
+                    np.multiply(a[j], 2.0 * Ci[j], out=tmp)
+                    t += tmp
+            t *= a[i]
+            var += t
+        np.maximum(var, 0.0, out=var)
+        sig_p = np.sqrt(var, out=var)
+    return var_s, sig_p
 
 
 # ----------------------------------------------------------------------------- accumulator
@@ -333,7 +463,8 @@ class GridAccumulator:
         def add_to(target, values=None):
             target[where] += np.bincount(idx, weights=values, minlength=size).reshape(shape)
 
-        add_to(self._count)
+        cnt = np.bincount(idx, minlength=size).reshape(shape)
+        self._count[where] += cnt
         lo = np.full(size, np.inf)
         hi = np.full(size, -np.inf)
         np.minimum.at(lo, idx, z)
@@ -341,17 +472,37 @@ class GridAccumulator:
         self._zmin[where] = np.minimum(self._zmin[where], lo.reshape(shape))
         self._zmax[where] = np.maximum(self._zmax[where], hi.reshape(shape))
 
-        s2 = self.min_variance if var_sensor is None else var_sensor + self.min_variance
-        var = s2 if sigma_pose is None else s2 + sigma_pose * sigma_pose
-        if np.ndim(var) == 0:
-            w = np.full(len(z), 1.0 / var)
+        n = len(z)
+        if var_sensor is None and sigma_pose is None:
+            # every point weighs 1 / floor: the sums are the plain ones, scaled
+            w0 = 1.0 / self.min_variance
+            zsum = np.bincount(idx, weights=z, minlength=size).reshape(shape)
+            self._w[where] += cnt * w0
+            self._wz[where] += zsum * w0
+            self._ws[where] += cnt * (w0 * w0 * self.min_variance)
+            return
+        # float64 from the first pass on (the variance model may hand float32): bincount
+        # would convert each float32 weight array anyway; buffers are reused in place
+        s2 = np.empty(n)
+        if var_sensor is None:
+            s2.fill(self.min_variance)
         else:
-            w = 1.0 / var
+            np.add(var_sensor, self.min_variance, out=s2)
+        w = np.empty(n)
+        if sigma_pose is None:
+            np.copyto(w, s2)
+        else:
+            np.multiply(sigma_pose, sigma_pose, out=w, dtype=np.float64)
+            w += s2
+        np.divide(1.0, w, out=w)
+        buf = np.empty(n)
         add_to(self._w, w)
-        add_to(self._wz, w * z)
-        add_to(self._ws, w * w * s2)
+        add_to(self._wz, np.multiply(w, z, out=buf))
+        s2 *= w
+        s2 *= w
+        add_to(self._ws, s2)
         if sigma_pose is not None:
-            add_to(self._wp, w * sigma_pose)
+            add_to(self._wp, np.multiply(w, sigma_pose, out=buf, dtype=np.float64))
 
     def layers(self, height: str = "weighted") -> tuple[np.ndarray, dict[str, np.ndarray]]:
         """The height grid and the layers ``variance``, ``count``, ``min_z``, ``max_z``.

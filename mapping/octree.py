@@ -34,6 +34,10 @@ faster); it is what the tests check the Open3D traversal against.
 from __future__ import annotations
 
 import math
+import os
+import shutil
+import tempfile
+import weakref
 
 import numpy as np
 
@@ -54,8 +58,14 @@ def _logit(p: float) -> float:
     return math.log(p / (1.0 - p))
 
 
+#: Bytes one buffered scan entry takes (an int64 key and a hit flag).
+_BUFFER_ENTRY_BYTES = 9
+#: Bytes one stored voxel takes (int64 key, int32 hits, int32 misses).
+_VOXEL_BYTES = 16
+
+
 class VoxelStore:
-    """Scan hit / miss counts per voxel of a fixed voxel grid.
+    """Scan hit / miss counts per voxel of a fixed voxel grid, within a memory budget.
 
     Voxel ``(ix, iy, iz)`` spans ``origin + (i, i + 1) * voxel_size`` per axis; its key is
     ``(ix * ny + iy) * nz + iz``, so sorted keys group the voxels by column.
@@ -67,9 +77,45 @@ class VoxelStore:
     shape : (int, int, int)
         (nx, ny, nz) voxels.
     voxel_size : float
+    buffer_limit : int
+        Buffered scan entries that trigger a compaction.
+    max_bytes : int or None
+        Budget of the in-memory arrays (sorted voxels plus buffered scans). When a scan
+        could make them exceed it, the buffers are compacted; when the compacted voxels
+        take more than half of it, they are spilled to disk as submaps (square tiles of
+        ``spill_tile`` voxel columns) and the memory is freed. Counts are sums, so a
+        voxel's spilled parts add up to exactly what one in-memory store would hold.
+        What the budget cannot cover: one scan larger than it (see
+        ``largest_scan_bytes``), and the transients of a compaction (a few times the
+        buffered entries). None = no budget (everything stays in memory).
+    spill_tile : int or None
+        Edge of a spill submap in voxels; default from ``max_bytes`` (a submap of 16
+        voxels per column then takes about a quarter of the budget).
+    spill_dir : str or None
+        Where spill files go (a fresh temporary folder inside it, removed with the store);
+        default the system's temporary folder.
+
+    Attributes
+    ----------
+    peak_bytes : int
+        Largest size the in-memory arrays reached (compaction transients aside).
+    largest_scan_bytes : int
+        Budget the largest scan needed on its own (16 bytes per distinct voxel).
+    spills, spilled_bytes : int
+        Spill events and bytes written.
     """
 
-    def __init__(self, origin, shape, voxel_size: float, *, buffer_limit: int = 8_000_000):
+    def __init__(
+        self,
+        origin,
+        shape,
+        voxel_size: float,
+        *,
+        buffer_limit: int = 8_000_000,
+        max_bytes: int | None = None,
+        spill_tile: int | None = None,
+        spill_dir: str | None = None,
+    ):
         self.origin = np.asarray(origin, dtype=np.float64)
         self.shape = tuple(int(s) for s in shape)
         self.voxel_size = float(voxel_size)
@@ -87,6 +133,20 @@ class VoxelStore:
         self._buffered = 0
         self.buffer_limit = int(buffer_limit)
         self.scans = 0
+        if max_bytes is not None and not max_bytes > 0:
+            raise InputError(f"max_bytes: must be > 0 or None, got {max_bytes!r}")
+        self.max_bytes = None if max_bytes is None else int(max_bytes)
+        if spill_tile is None:
+            cols = (self.max_bytes or 2**40) / (4 * 16 * _VOXEL_BYTES)
+            spill_tile = max(8, int(math.sqrt(cols)))
+        self.spill_tile = int(spill_tile)
+        self._spill_parent = spill_dir
+        self._spill_dir: str | None = None
+        self._spill_parts: list[tuple[str, np.ndarray, np.ndarray]] = []
+        self.peak_bytes = 0
+        self.largest_scan_bytes = 0
+        self.spills = 0
+        self.spilled_bytes = 0
 
     def voxel_index(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Keys of the voxels holding ``points (N, 3)`` and the inside mask."""
@@ -97,6 +157,22 @@ class VoxelStore:
         _, ny, nz = self.shape
         return (i[:, 0] * ny + i[:, 1]) * nz + i[:, 2], inside
 
+    @property
+    def buffered_bytes(self) -> int:
+        return _BUFFER_ENTRY_BYTES * self._buffered
+
+    @property
+    def nbytes(self) -> int:
+        """Bytes of the in-memory sorted voxel arrays (buffers and spilled parts aside)."""
+        return int(self.keys.nbytes + self.hits.nbytes + self.misses.nbytes)
+
+    @property
+    def spilled(self) -> bool:
+        return bool(self._spill_parts)
+
+    def _track(self) -> None:
+        self.peak_bytes = max(self.peak_bytes, self.nbytes + self.buffered_bytes)
+
     def add_scan(self, hit_keys: np.ndarray, miss_keys: np.ndarray | None = None) -> None:
         """Count one scan: each voxel once, a hit taking precedence over a miss."""
         hit = np.unique(hit_keys)
@@ -105,13 +181,39 @@ class VoxelStore:
             miss = np.setdiff1d(np.unique(miss_keys), hit, assume_unique=True)
             parts_k.append(miss)
             parts_h.append(np.zeros(len(miss), bool))
+        # Budget check before the scan lands, counting buffered entries at what they can
+        # take once compacted (a new voxel: 16 bytes), so that neither the buffers nor the
+        # compacted store can outgrow the budget: fold the buffers in, and if the voxels
+        # then take more than half of it, move them to disk.
+        incoming = _VOXEL_BYTES * sum(len(k) for k in parts_k)
+        if (
+            self.max_bytes is not None
+            and self.nbytes + _VOXEL_BYTES * self._buffered + incoming > self.max_bytes
+        ):
+            self.compact()
+            if self.nbytes + incoming > self.max_bytes // 2:
+                self.spill()
+        self.largest_scan_bytes = max(self.largest_scan_bytes, incoming)
         for k, h in zip(parts_k, parts_h):
             self._buf_keys.append(k)
             self._buf_hit.append(h)
             self._buffered += len(k)
         self.scans += 1
+        self._track()
         if self._buffered > self.buffer_limit:
             self.compact()
+
+    @staticmethod
+    def _merge(keys, is_hit=None, hits=None, misses=None):
+        """Unique sorted keys with their summed hit / miss counts."""
+        uniq, inv = np.unique(keys, return_inverse=True)
+        if is_hit is not None:
+            hits = np.bincount(inv, weights=is_hit, minlength=len(uniq)).astype(np.int32)
+            misses = np.bincount(inv, weights=~is_hit, minlength=len(uniq)).astype(np.int32)
+        else:
+            hits = np.bincount(inv, weights=hits, minlength=len(uniq)).astype(np.int32)
+            misses = np.bincount(inv, weights=misses, minlength=len(uniq)).astype(np.int32)
+        return uniq, hits, misses
 
     def compact(self) -> None:
         """Fold the buffered scans into the sorted key arrays."""
@@ -120,9 +222,8 @@ class VoxelStore:
         keys = np.concatenate(self._buf_keys)
         is_hit = np.concatenate(self._buf_hit)
         self._buf_keys, self._buf_hit, self._buffered = [], [], 0
-        uniq, inv = np.unique(keys, return_inverse=True)
-        hits = np.bincount(inv, weights=is_hit, minlength=len(uniq)).astype(np.int32)
-        misses = np.bincount(inv, weights=~is_hit, minlength=len(uniq)).astype(np.int32)
+        uniq, hits, misses = self._merge(keys, is_hit=is_hit)
+        del keys, is_hit
         if len(self.keys):
             # two sorted unique runs: a stable sort (timsort on int64) merges them in
             # linear time; a key present in both appears twice, side by side
@@ -138,6 +239,66 @@ class VoxelStore:
             hits = np.bincount(group, weights=hits, minlength=len(uniq)).astype(np.int32)
             misses = np.bincount(group, weights=misses, minlength=len(uniq)).astype(np.int32)
         self.keys, self.hits, self.misses = uniq, hits, misses
+        self._track()
+
+    # ------------------------------------------------------------------ spilling
+
+    def tile_of(self, keys: np.ndarray) -> np.ndarray:
+        """Spill submap id of each key (square tiles of ``spill_tile`` columns)."""
+        ix, iy, _ = self.decode(keys)
+        nty = -(-self.shape[1] // self.spill_tile)
+        return (ix // self.spill_tile) * nty + iy // self.spill_tile
+
+    def spill(self) -> None:
+        """Write the in-memory voxels (buffers folded in) to disk by submap and free them."""
+        self.compact()
+        if not len(self.keys):
+            return
+        if self._spill_dir is None:
+            self._spill_dir = tempfile.mkdtemp(prefix="locmap-voxels-", dir=self._spill_parent)
+            weakref.finalize(self, shutil.rmtree, self._spill_dir, True)
+        tile = self.tile_of(self.keys)
+        order = np.argsort(tile, kind="stable")  # keys stay sorted within a submap
+        tile = tile[order]
+        starts = np.flatnonzero(np.r_[True, tile[1:] != tile[:-1]])
+        ids = tile[starts]
+        bounds = np.r_[starts, len(tile)]
+        stem = os.path.join(self._spill_dir, f"spill{self.spills:05d}")
+        data = np.empty(len(order), dtype=[("k", "<i8"), ("h", "<i4"), ("m", "<i4")])
+        data["k"], data["h"], data["m"] = self.keys[order], self.hits[order], self.misses[order]
+        np.save(stem + ".npy", data, allow_pickle=False)
+        self._spill_parts.append((stem + ".npy", ids, bounds))
+        self.spills += 1
+        self.spilled_bytes += int(data.nbytes)
+        del data, order, tile
+        self.keys = np.zeros(0, np.int64)
+        self.hits = np.zeros(0, np.int32)
+        self.misses = np.zeros(0, np.int32)
+
+    def submaps(self):
+        """Yield ``(keys, hits, misses)`` per spill submap, each merged over every spill.
+
+        Spills what is still in memory first, so that every voxel comes out of exactly one
+        submap; at most one submap is held in memory at a time (besides the spill index).
+        """
+        self.spill()
+        ids = np.unique(np.concatenate([p[1] for p in self._spill_parts] or [np.zeros(0, int)]))
+        files = [np.load(p[0], mmap_mode="r", allow_pickle=False) for p in self._spill_parts]
+        for t in ids:
+            parts = []
+            for (_, pid, bounds), arr in zip(self._spill_parts, files):
+                j = np.searchsorted(pid, t)
+                if j < len(pid) and pid[j] == t:
+                    parts.append(np.array(arr[bounds[j] : bounds[j + 1]]))
+            part = np.concatenate(parts)
+            if len(parts) == 1:
+                yield (
+                    np.ascontiguousarray(part["k"]),
+                    part["h"].astype(np.int32),
+                    part["m"].astype(np.int32),
+                )
+            else:
+                yield self._merge(part["k"], hits=part["h"], misses=part["m"])
 
     def decode(self, keys: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(ix, iy, iz) of keys."""
@@ -147,12 +308,11 @@ class VoxelStore:
         return ix, iy, iz
 
     def __len__(self) -> int:
+        """Distinct voxels (in memory; with spills, over every submap)."""
         self.compact()
-        return len(self.keys)
-
-    @property
-    def nbytes(self) -> int:
-        return int(self.keys.nbytes + self.hits.nbytes + self.misses.nbytes)
+        if not self._spill_parts:
+            return len(self.keys)
+        return sum(len(k) for k, _, _ in self.submaps())
 
 
 def algorithm2(
@@ -167,6 +327,7 @@ def algorithm2(
     map_origin_xy,
     resolution: float,
     shape: tuple[int, int],
+    crop: bool = False,
 ) -> dict[str, np.ndarray]:
     """The thesis's Algorithm 2: octree nodes to per-cell height bounds.
 
@@ -184,6 +345,10 @@ def algorithm2(
     resolution : float
         Cell size of the height map.
     shape : (rows, cols)
+    crop : bool
+        Return the layers over the smallest window of cells the nodes touch (``window``:
+        ``(r0, r1, c0, c1)``) instead of the whole map: a submap's read-out then costs
+        what its area does, not the map's. The cells are the same either way.
 
     Returns
     -------
@@ -191,7 +356,7 @@ def algorithm2(
         ``upper`` (highest occupied top face), ``lower`` (lowest free bottom face), ``height``
         (the lower of the two where a cell has an occupied node, else NaN), ``occ_bottom``
         (lowest occupied bottom face) and ``n_occupied`` (occupied columns per cell), each
-        (rows, cols) float64 / int64.
+        (rows, cols) float64 / int64 (the window's shape when cropped), and ``window``.
     """
     rows, cols = shape
     n = np.broadcast_to(np.asarray(n, dtype=np.int64), ix.shape)
@@ -226,6 +391,16 @@ def algorithm2(
 
     c0, c1 = cell_span(ix, ox, mx, cols)
     r0, r1 = cell_span(iy, oy, my, rows)
+    window = (0, rows, 0, cols)
+    if crop:
+        # the same integer cells, shifted into the window they span (no new rounding)
+        if len(ix):
+            window = (int(r0.min()), int(r1.max()), int(c0.min()), int(c1.max()))
+        else:
+            window = (0, 0, 0, 0)
+        r0, r1, c0, c1 = r0 - window[0], r1 - window[0], c0 - window[2], c1 - window[2]
+        rows, cols = max(window[1] - window[0], 0), max(window[3] - window[2], 0)
+        shape = (rows, cols)
     nc, nr = c1 - c0, r1 - r0
     per = nc * nr
     if np.all(per == 1):
@@ -255,6 +430,7 @@ def algorithm2(
         "height": height.reshape(shape),
         "occ_bottom": occ_bottom.reshape(shape),
         "n_occupied": n_occ.astype(np.int64).reshape(shape),
+        "window": window,
     }
 
 
@@ -278,7 +454,10 @@ class OctreeAccumulator:
     prob_hit, prob_miss, threshold : float
         OctoMap's sensor model and occupancy threshold.
     memory_budget_mb : float
-        Largest estimated size of one tile's Open3D octree.
+        Memory budget of the backend: the voxel store keeps its in-memory arrays within it
+        (spilling submaps to disk when they would not fit, see :class:`VoxelStore`), and
+        the read-out builds Open3D octrees over tiles whose estimated size fits it, one
+        submap at a time.
     surface : {"top", "center"}
         ``"top"``: Algorithm 2 as written (an occupied voxel's top face; biased up by half a
         voxel on average). ``"center"``: the same bounds moved down by half a voxel.
@@ -286,6 +465,8 @@ class OctreeAccumulator:
         Where Algorithm 2 runs: over Open3D octree leaves per tile, or on the voxel store.
     prune_levels : int
         How many levels of free siblings the traversal merges (0 = none).
+    spill_dir : str or None
+        Where spilled submaps go (a temporary folder inside it); default the system's.
     """
 
     def __init__(
@@ -304,6 +485,7 @@ class OctreeAccumulator:
         surface: str = "top",
         engine: str = "open3d",
         prune_levels: int = 3,
+        spill_dir: str | None = None,
     ) -> None:
         self.bounds = check_bounds(bounds)
         self.resolution = float(resolution)
@@ -337,7 +519,13 @@ class OctreeAccumulator:
             max(1, math.ceil((self._extent[1] - y0) / v - 1e-9)),
             max(1, math.ceil((self.z_range[1] - self.z_range[0]) / v - 1e-9)),
         )
-        self.store = VoxelStore((x0, y0, self.z_range[0]), shape, v)
+        self.store = VoxelStore(
+            (x0, y0, self.z_range[0]),
+            shape,
+            v,
+            max_bytes=int(float(memory_budget_mb) * 2**20),
+            spill_dir=spill_dir,
+        )
         self.free_band = None if free_band is None else float(free_band)
         self.free_ray_step = int(free_ray_step)
         self.l_hit, self.l_miss = _logit(prob_hit), _logit(prob_miss)
@@ -517,6 +705,20 @@ class OctreeAccumulator:
             kocc = np.concatenate([kocc, np.zeros(len(merged), bool)])
         return kx, ky, kz, kn, kocc
 
+    def _open3d_parts(self, ix, iy, iz, occ, stats):
+        """Algorithm 2 inputs of one submap's voxels, through Open3D octrees per tile."""
+        tiles = self._tiles(ix, iy)
+        stats["tiles"] += len(tiles)
+        for x0, x1, y0, y1 in tiles:
+            # keys are sorted by ix first: a tile is a slice, then a mask on iy
+            a, b = np.searchsorted(ix, [x0, x1])
+            sel = slice(a, b)
+            m = (iy[sel] >= y0) & (iy[sel] < y1)
+            stats["max_voxels_per_tile"] = max(
+                stats["max_voxels_per_tile"], int(np.count_nonzero(m))
+            )
+            yield self._leaves_open3d(ix[sel][m], iy[sel][m], iz[sel][m], occ[sel][m])
+
     def layers(self) -> tuple[np.ndarray, dict[str, np.ndarray]]:
         """Run Algorithm 2; returns z (rows, cols) float32 and the layers.
 
@@ -538,45 +740,56 @@ class OctreeAccumulator:
         upper = np.full(shape, -np.inf)
         lower = np.full(shape, np.inf)
         occ_bottom = np.full(shape, np.inf)
-        stats = {"voxels": len(s.keys), "tiles": 0, "nodes": 0, "merged_free_nodes": 0}
-        if len(s.keys):
-            ix, iy, iz = s.decode(s.keys)
-            occ = self._occupied()
-            stats["occupied_voxels"] = int(np.count_nonzero(occ))
+        stats = {
+            "voxels": 0,
+            "occupied_voxels": 0,
+            "tiles": 0,
+            "nodes": 0,
+            "merged_free_nodes": 0,
+            "max_voxels_per_tile": 0,
+            "submaps": 0,
+        }
+        # Without spills the whole store is one submap; with spills each submap is read
+        # back, merged over the spills and turned into bounds on its own. Algorithm 2's
+        # bounds combine by max / min, so the split changes nothing in the map.
+        if s.spilled:
+            submaps = s.submaps()
+        else:
+            submaps = iter([(s.keys, s.hits, s.misses)] if len(s.keys) else [])
+        for keys, hits, misses in submaps:
+            stats["submaps"] += 1
+            stats["voxels"] += len(keys)
+            stats["max_voxels_per_submap"] = max(stats.get("max_voxels_per_submap", 0), len(keys))
+            ix, iy, iz = s.decode(keys)
+            occ = hits * self.l_hit + misses * self.l_miss > self.l_threshold
+            stats["occupied_voxels"] += int(np.count_nonzero(occ))
             if self.engine == "numpy":
                 parts = [(ix, iy, iz, np.ones_like(ix), occ)]
-                stats["tiles"] = 1
+                stats["tiles"] += 1
             else:
-                tiles = self._tiles(ix, iy)
-                stats["tiles"] = len(tiles)
-                parts = []
-                voxels_per_tile = []
-                for x0, x1, y0, y1 in tiles:
-                    # keys are sorted by ix first: a tile is a slice, then a mask on iy
-                    a, b = np.searchsorted(ix, [x0, x1])
-                    sel = slice(a, b)
-                    m = (iy[sel] >= y0) & (iy[sel] < y1)
-                    voxels_per_tile.append(int(np.count_nonzero(m)))
-                    parts.append(
-                        self._leaves_open3d(ix[sel][m], iy[sel][m], iz[sel][m], occ[sel][m])
-                    )
-                stats["max_voxels_per_tile"] = max(voxels_per_tile, default=0)
+                parts = self._open3d_parts(ix, iy, iz, occ, stats)
             for part in parts:
-                res = algorithm2(*part, **common)
-                upper = np.maximum(upper, res["upper"])
-                lower = np.minimum(lower, res["lower"])
-                occ_bottom = np.minimum(occ_bottom, res["occ_bottom"])
+                res = algorithm2(*part, **common, crop=True)
+                a, b, c, d = res["window"]
+                win = (slice(a, b), slice(c, d))
+                np.maximum(upper[win], res["upper"], out=upper[win])
+                np.minimum(lower[win], res["lower"], out=lower[win])
+                np.minimum(occ_bottom[win], res["occ_bottom"], out=occ_bottom[win])
                 stats["nodes"] += len(part[0])
                 stats["merged_free_nodes"] += int(np.count_nonzero(part[3] > 1))
+            del parts, ix, iy, iz, occ
         known = np.isfinite(upper)
         offset = 0.5 * self.voxel_size if self.surface == "center" else 0.0
         z = np.where(known, np.minimum(upper, lower) - offset, np.nan).astype(np.float32)
         var = np.where(known, self.voxel_size**2 / 12.0, np.nan).astype(np.float32)
         count = np.minimum(self._count, np.iinfo(np.int32).max).astype(np.int32)
-        stats["est_octree_mb_per_tile"] = (
-            stats.get("max_voxels_per_tile", 0) * BYTES_PER_LEAF / 2**20
-        )
-        stats["store_mb"] = s.nbytes / 2**20
+        stats["est_octree_mb_per_tile"] = stats["max_voxels_per_tile"] * BYTES_PER_LEAF / 2**20
+        stats["store_mb"] = (s.nbytes + s.buffered_bytes) / 2**20
+        stats["store_peak_mb"] = s.peak_bytes / 2**20
+        stats["largest_scan_mb"] = s.largest_scan_bytes / 2**20
+        stats["memory_budget_mb"] = self.memory_budget_mb
+        stats["spills"] = s.spills
+        stats["spilled_mb"] = s.spilled_bytes / 2**20
         self.last_stats = stats
         return z, {
             "variance": var,

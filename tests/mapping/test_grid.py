@@ -207,3 +207,134 @@ def test_surface_slopes_match_the_terrain_gradient_of_a_rendered_frame():
     # forward differences over one pixel: first-order accurate
     assert np.abs(g[:, 0] - expected).max() < 0.02
     assert np.abs(g[:, 1]).max() < 0.02
+
+
+def _reference_grid_map(depth_m, K, T_cam, T_base, cov6, *, bounds, res, sigma, floor, max_slope):
+    """The variance-weighted grid map computed plainly, point by point (the optimised frame
+    path must give the same): back-projection with K^-1, forward / backward differences with
+    explicit neighbour rules, a = (m, r x m), a C a^T, the R200 depth model, np.add.at sums."""
+    h, w = depth_m.shape
+    Kinv = np.linalg.inv(K)
+    R, t = T_cam[:3, :3], T_cam[:3, 3]
+    P = np.full((h, w, 3), np.nan)
+    ray_w = np.full((h, w, 3), np.nan)
+    for r in range(h):
+        for c in range(w):
+            d = depth_m[r, c]
+            if np.isfinite(d):
+                ray = R @ (Kinv @ np.array([c, r, 1.0]))
+                ray_w[r, c] = ray
+                P[r, c] = t + d * ray
+
+    def diff(r, c, dr, dc, n):
+        j = c if dc else r
+        fwd = (r + dr, c + dc)
+        back = (r - dr, c - dc)
+        if j + 1 < n and np.all(np.isfinite(P[fwd])):
+            return P[fwd] - P[r, c]
+        if j >= 1:
+            return P[r, c] - P[back]  # NaN when that neighbour is missing too
+        return np.full(3, np.nan)
+
+    C = pose_cov_to_world(cov6, T_base)
+    pivot = T_base[:3, 3]
+    cells: dict = {}
+    for r in range(h):
+        for c in range(w):
+            if not np.isfinite(depth_m[r, c]):
+                continue
+            p = P[r, c]
+            n = np.cross(diff(r, c, 0, 1, w), diff(r, c, 1, 0, h))
+            with np.errstate(invalid="ignore", divide="ignore"):
+                g = -n[:2] / n[2]
+            g[~np.isfinite(g)] = 0.0
+            mag = np.hypot(*g)
+            if mag > max_slope:
+                g *= max_slope / mag
+            m = np.array([-g[0], -g[1], 1.0])
+            a = np.concatenate([m, np.cross(p - pivot, m)])
+            var_p = a @ C @ a
+            sd = sigma[0] + sigma[1] * (depth_m[r, c] - sigma[2]) ** 2
+            s2 = (m @ ray_w[r, c] * sd) ** 2 + floor
+            wgt = 1.0 / (s2 + var_p)
+            key = (int((p[1] - bounds[2]) // res), int((p[0] - bounds[0]) // res))
+            acc = cells.setdefault(key, np.zeros(4))
+            acc += (wgt, wgt * p[2], wgt**2 * s2, wgt * np.sqrt(var_p))
+    return cells
+
+
+@pytest.mark.parametrize("dtype, rtol", [("float64", 1e-9), ("float32", 2e-5)])
+def test_optimised_frame_path_equals_a_plain_reference_computation(dtype, rtol):
+    def ground(x, y):
+        return 0.3 * np.sin(x / 1.5) + 0.2 * np.cos(y / 1.1) + 0.1 * x
+
+    K = camera_intrinsics(32, 24, 56.0)
+    _, T_bc = default_camera()
+    T_base = se3_from_xyz_rpy([0.3, -0.2, 0.1], 0.05, -0.08, 0.7)
+    T_cam = T_base @ T_bc
+    depth = render_depth(ground, K, T_cam, (24, 32))
+    rng = np.random.default_rng(7)
+    depth[rng.random(depth.shape) < 0.1] = np.nan  # missing returns: the fallback rules
+    depth[:, 5] = np.nan
+    L = rng.normal(size=(6, 6))
+    cov6 = L @ L.T * 1e-4
+    bounds, res, floor, sigma = (-2.0, 6.0, -4.0, 5.0), 0.25, 1e-6, (0.00242, 0.00663, 0.772)
+    b = HeightMapBuilder(
+        bounds, res, "grid", depth_sigma=sigma, min_variance=floor, variance_dtype=dtype
+    )
+    b.integrate_frame(depth, K, T_cam, cov6, T_world_base=T_base)
+    hm = b.height_map()
+    cells = _reference_grid_map(
+        depth,
+        K,
+        T_cam,
+        T_base,
+        cov6,
+        bounds=bounds,
+        res=res,
+        sigma=sigma,
+        floor=floor,
+        max_slope=1.0,
+    )
+    assert len(cells) > 30 and int(hm.known_mask.sum()) == len(cells)
+    for (r, c), (sw, swz, sws, swp) in cells.items():
+        assert hm.z[r, c] == pytest.approx(swz / sw, rel=1e-6, abs=1e-6)  # float32 layer
+        expected_var = sws / sw**2 + (swp / sw) ** 2
+        np.testing.assert_allclose(
+            float(hm.layers["variance"][r, c]), expected_var, rtol=max(rtol, 1e-6), atol=1e-12
+        )
+    # and the heights before the float32 cast, against the same sums
+    acc = b.accumulator
+    for (r, c), (sw, swz, _, _) in cells.items():
+        np.testing.assert_allclose(acc._wz[r, c] / acc._w[r, c], swz / sw, rtol=rtol, atol=1e-12)
+        np.testing.assert_allclose(acc._w[r, c], sw, rtol=rtol, atol=0)
+
+
+def test_fused_point_variances_equal_the_separate_reference_functions():
+    from mapping.grid import R200_DEPTH_SIGMA, point_height_variances, sensor_height_variance
+
+    rng = np.random.default_rng(11)
+    n = 500
+    pts = rng.uniform(-30, 30, (n, 3)) + np.array([100.0, -50.0, 0.0])  # far from the origin
+    dirs = rng.normal(size=(n, 3))
+    depth = rng.uniform(0.5, 5.0, n)
+    g = rng.uniform(-1, 1, (n, 2))
+    pivot = pts.mean(axis=0) + np.array([0.5, 0.0, 1.0])
+    L = rng.normal(size=(6, 6))
+    cov = L @ L.T * 1e-3
+    cov[2, :] = cov[:, 2] = 0.0  # zero rows are skipped, not mishandled
+    for slopes in (g, None):
+        ref_s = sensor_height_variance(depth, dirs, R200_DEPTH_SIGMA, slopes)
+        ref_p = pose_height_sigma(pts, pivot, cov, slopes)
+        for dtype, rtol in ((np.float64, 1e-10), (np.float32, 1e-5)):
+            vs, sp = point_height_variances(
+                pts, pivot, cov, slopes, depth_m=depth, dirs=dirs, dtype=dtype
+            )
+            assert vs.dtype == dtype and sp.dtype == dtype
+            np.testing.assert_allclose(vs, ref_s, rtol=rtol, atol=rtol * ref_s.max())
+            # float32 cancels where a lever arm is near 0: absolute to the largest value
+            np.testing.assert_allclose(sp, ref_p, rtol=rtol, atol=rtol * ref_p.max())
+    vs, sp = point_height_variances(pts, pivot, None, None, depth_m=depth, dirs=dirs)
+    assert sp is None and vs is not None
+    vs, sp = point_height_variances(pts, pivot, cov, None, depth_sigma=None)
+    assert vs is None and sp is not None

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import os
+
 import numpy as np
 import pytest
 
@@ -153,3 +155,96 @@ def test_rendered_scene_open3d_and_numpy_engines_agree(framed_log):
             assert acc.last_stats["tiles"] > 1
     np.testing.assert_array_equal(maps[0][0], maps[1][0])
     assert np.isfinite(maps[0][0]).sum() > 500
+
+
+@pytest.mark.parametrize("engine", ["numpy", "open3d"])
+def test_a_small_memory_budget_spills_submaps_stays_under_it_and_changes_nothing(
+    framed_log, engine
+):
+    from mapping.build import MapConfig, build_map
+
+    sel = framed_log  # 30 frames, 80 x 60, over the synthetic loop's ground
+    traj = sel.truth_trajectory()
+
+    def build(budget):
+        cfg = MapConfig(
+            backend="octree",
+            engine=engine,
+            memory_budget_mb=budget,
+            fill=False,
+            voxel_size=0.03,
+            frame_stride=2 if engine == "open3d" else 1,  # the Open3D read-out is the slow part
+        )
+        return build_map(sel, traj, cfg, progress=False)
+
+    big = build(1024.0)
+    assert big.stats["octree_spills"] == 0
+    total_mb = big.stats["octree_voxels"] * 16 / 2**20
+    scan_mb = big.stats["octree_largest_scan_mb"]
+    budget = total_mb / 2.5
+    assert budget > 4 * scan_mb  # the case the budget can cover: several scans fit
+    small = build(budget)
+    st = small.stats
+    assert st["octree_spills"] > 0 and st["octree_submaps"] > 1
+    assert st["octree_store_peak_mb"] <= budget < big.stats["octree_store_peak_mb"]
+    assert st["octree_voxels"] == big.stats["octree_voxels"]
+    np.testing.assert_array_equal(small.raw.z, big.raw.z)
+    for k in big.raw.layers:
+        np.testing.assert_array_equal(small.raw.layers[k], big.raw.layers[k])
+    assert np.isfinite(big.raw.z).sum() > 1000
+
+
+def test_voxel_store_spills_add_up_to_the_in_memory_counts(tmp_path):
+    rng = np.random.default_rng(2)
+    shape = (40, 30, 20)
+    ref = VoxelStore((0, 0, 0), shape, 0.1)
+    small = VoxelStore((0, 0, 0), shape, 0.1, max_bytes=20_000, spill_tile=8, spill_dir=tmp_path)
+    for _ in range(30):
+        hits = rng.integers(0, np.prod(shape), 300)
+        misses = rng.integers(0, np.prod(shape), 500)
+        ref.add_scan(hits, misses)
+        small.add_scan(hits, misses)
+    assert small.spills > 1 and small.peak_bytes <= 20_000
+    ref.compact()
+    parts = list(small.submaps())
+    keys = np.concatenate([p[0] for p in parts])
+    order = np.argsort(keys)
+    assert len(np.unique(keys)) == len(keys)  # each voxel in exactly one submap
+    np.testing.assert_array_equal(keys[order], ref.keys)
+    np.testing.assert_array_equal(np.concatenate([p[1] for p in parts])[order], ref.hits)
+    np.testing.assert_array_equal(np.concatenate([p[2] for p in parts])[order], ref.misses)
+    assert len(small) == len(ref)
+    spill_dir = small._spill_dir
+    del small
+    import gc
+
+    gc.collect()
+    assert not os.path.exists(spill_dir)  # spill files go with the store
+
+
+@pytest.mark.parametrize("res", [V, V / 2, 2.5 * V])
+def test_algorithm2_cropped_to_its_window_equals_the_whole_map(res):
+    rng = np.random.default_rng(5)
+    n_nodes = 200
+    ix = rng.integers(3, 30, n_nodes)
+    iy = rng.integers(5, 22, n_nodes)
+    iz = rng.integers(0, 20, n_nodes)
+    n = rng.choice([1, 1, 1, 2, 4], n_nodes)
+    occ = rng.random(n_nodes) < 0.4
+    kw = {
+        "voxel_size": V,
+        "origin": (0.01, -0.03, 0.0),
+        "map_origin_xy": (0.0, -0.05),
+        "resolution": res,
+        "shape": (40, 50),
+    }
+    full = algorithm2(ix, iy, iz, n, occ, **kw)
+    part = algorithm2(ix, iy, iz, n, occ, **kw, crop=True)
+    r0, r1, c0, c1 = part["window"]
+    assert 0 < r1 - r0 < 40 and 0 < c1 - c0 < 50
+    for k in ("upper", "lower", "height", "occ_bottom", "n_occupied"):
+        np.testing.assert_array_equal(part[k], full[k][r0:r1, c0:c1])
+        outside = np.ones(full[k].shape, bool)
+        outside[r0:r1, c0:c1] = False
+        fill = {"upper": -np.inf, "n_occupied": 0, "height": np.nan}.get(k, np.inf)
+        np.testing.assert_array_equal(full[k][outside], fill)  # nothing lies outside
