@@ -2,7 +2,8 @@
 
 The core package holds the shared types (trajectories, sensor logs, height maps), the
 Localizer plug-in point and its registry, the metrics and the glue (configs, parallel
-execution, the CLI). Domain packages: ``rssi``, ``slam``, ``mapping``, ``traversability``.
+execution, the study pipeline, the CLI). Domain packages: ``rssi``, ``slam``, ``mapping``,
+``traversability``.
 """
 
 from locmap.errors import (
@@ -23,6 +24,7 @@ from locmap.localization import (
     run_localizer,
 )
 from locmap.metrics import ate, chi2_bounds, nees, rpe
+from locmap.pipeline import LocalizerSpec, ModelSpec, StudyConfig, run_study
 from locmap.sensorlog import SensorLog, SensorNoise, read_sensorlog, write_sensorlog
 from locmap.trajectory import Trajectory, read_tum, write_tum
 
@@ -33,12 +35,15 @@ __all__ = [
     "DatasetFormatError",
     "InputError",
     "Localizer",
+    "LocalizerSpec",
     "LocmapError",
     "LogStep",
+    "ModelSpec",
     "NotAvailableError",
     "PoseEstimate",
     "SensorLog",
     "SensorNoise",
+    "StudyConfig",
     "Trajectory",
     "UnknownNameError",
     "__version__",
@@ -52,6 +57,7 @@ __all__ = [
     "register",
     "rpe",
     "run_localizer",
+    "run_study",
     "write_sensorlog",
     "write_tum",
 ]

@@ -148,20 +148,9 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
 
 
 def _cmd_demo(args: argparse.Namespace) -> int:
-    from locmap.config import from_dict, load_config, parse_override, replace
-    from locmap.pipeline import DemoConfig, format_table, run_demo
+    from locmap.study_cli import run_from_args
 
-    config = load_config(args.config, DemoConfig) if args.config else from_dict(DemoConfig, {})
-    overrides = dict(parse_override(item) for item in args.set or ())
-    if args.seed is not None:
-        overrides["seed"] = args.seed
-    config = replace(config, **overrides) if overrides else config
-    result = run_demo(args.out, config, progress=None)
-    print(format_table(result["rows"]))
-    print(f"\noutputs in {result['out_dir']}")
-    for name, path in result["plots"].items():
-        print(f"  {name}: {path}")
-    return 0
+    return run_from_args(args)
 
 
 def _cmd_bench_localize(args: argparse.Namespace) -> int:
@@ -238,11 +227,16 @@ def build_parser() -> argparse.ArgumentParser:
     sub.required = True
     _PENDING.clear()
 
-    p = sub.add_parser("demo", help="run the demo study and print its table")
-    p.add_argument("--out", default="results/demo", help="output folder (default: results/demo)")
-    p.add_argument("--config", help="TOML file (see data/configs/demo.toml); default: built in")
-    p.add_argument("--set", action="append", metavar="KEY=VALUE", help="override a config key")
-    p.add_argument("--seed", type=int, help="shorthand for --set seed=N")
+    p = sub.add_parser(
+        "demo",
+        help="run the demo study (lunar-small-v0, nine localizers, compact CNN, baselines)",
+        description="Run the demo study: the built-in study-demo (data/configs/study-demo.toml "
+        "spells it out) on lunar-small-v0, print its summary table and where the plots are. "
+        "A re-run reuses every finished stage. Example: locmap demo --set seeds=[0,1]",
+    )
+    from locmap.study_cli import add_study_arguments
+
+    add_study_arguments(p, config_required=False)
     p.set_defaults(func=_cmd_demo)
 
     p = sub.add_parser("localizers", help="list the registered localizers")

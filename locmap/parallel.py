@@ -41,7 +41,7 @@ import numpy as np
 
 from locmap.errors import ConfigError, InputError
 
-__all__ = ["LOCAL_CLUSTER", "map_tasks", "spawn_seeds"]
+__all__ = ["LOCAL_CLUSTER", "check_scheduler", "map_tasks", "spawn_seeds"]
 
 T = TypeVar("T")
 R = TypeVar("R")
@@ -148,6 +148,21 @@ def map_tasks(
             return _run_serial(fn, items, show, desc)
         return _run_joblib(fn, items, int(workers), show, desc)
     return _run_dask(fn, items, int(workers), scheduler, kind, show, desc)
+
+
+def check_scheduler(scheduler: Any) -> str | None:
+    """Validate a ``scheduler`` value before work starts.
+
+    Returns
+    -------
+    None, ``"local-cluster"`` or ``"address"``
+
+    Raises
+    ------
+    ConfigError
+        Neither None, :data:`LOCAL_CLUSTER` nor a Dask address.
+    """
+    return _scheduler_kind(scheduler)
 
 
 def _scheduler_kind(scheduler: Any) -> str | None:

@@ -12,6 +12,10 @@ import json
 
 __all__ = ["configure_baselines", "configure_train"]
 
+#: :data:`traversability.models.DEFAULT_MODEL`, spelled out so that building the parser does
+#: not import torch (a test keeps the two equal).
+_DEFAULT_MODEL = "compact"
+
 
 def _add_data_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--dataset", required=True, help="StripDataset HDF5 file, or synthetic:N[:SEED]")
@@ -74,15 +78,13 @@ def _time_histogram(ds, out) -> None:
 
 def configure_train(parser: argparse.ArgumentParser):
     """train a traversability CNN (classification or time regression) on a StripDataset"""
-    from traversability.models import DEFAULT_MODEL
-
     parser.description = (
         "Train a traversability model on a StripDataset, score it on the test part and write "
         "last.pt/best.pt, report.json, report.md and figures into --out. Example: locmap "
         "train --dataset strips.h5 --model compact --task classification --out runs/x/"
     )
     _add_data_args(parser)
-    parser.add_argument("--model", default=DEFAULT_MODEL, help=f"model name ({DEFAULT_MODEL})")
+    parser.add_argument("--model", default=_DEFAULT_MODEL, help=f"model name ({_DEFAULT_MODEL})")
     parser.add_argument(
         "--task",
         default="classification",
