@@ -8,7 +8,7 @@ is exercised): classification, and regression in grid cells (10-fold and the EP-
 authors' 50/50 split within each location cell). Convergence PNGs go to
 ``results/bench_rssi`` (or ``$LOCMAP_BENCH_OUT``). The last line checks the targets.
 
-Run: .venv/bin/python benchmarks/rssi.py [--quick]
+Run: .venv/bin/python -m benchmarks.rssi [--quick]   (or .venv/bin/python benchmarks/rssi.py)
 """
 
 from __future__ import annotations
@@ -59,10 +59,13 @@ def _targets(rows: list[dict]) -> dict:
         out["epfpg_fit_under_60_s"] = ep["fit_s_max"] < 60.0
     if knn:
         out["knn_accuracy"] = knn["mean"]
-    if conv:
-        out["epfpg_reaches_bp_in_fewer_evals_than_fpg"] = conv[0].get("epfpg_faster_than_fpg")
-        out["epfpg_evals_to_bp"] = conv[0].get("epfpg_evals_to_target")
-        out["fpg_evals_to_bp"] = conv[0].get("fpg_evals_to_target")
+    for r in conv:
+        if r.get("target") not in ("bp_final", "bp_final_train"):
+            continue
+        sfx = "" if r["target"] == "bp_final" else "_train_fold"
+        out[f"epfpg_reaches_bp{sfx}_in_fewer_evals_than_fpg"] = r.get("epfpg_faster_than_fpg")
+        out[f"epfpg_evals_to_bp{sfx}"] = r.get("epfpg_evals_to_target")
+        out[f"fpg_evals_to_bp{sfx}"] = r.get("fpg_evals_to_target")
     return out
 
 
@@ -70,7 +73,9 @@ def main(argv: list[str]) -> None:
     quick = "--quick" in argv
     cfg = BenchConfig()
     if quick:
-        cfg = BenchConfig(folds=3, n_particles=50, max_iter=100, bp_epochs=50, rf_trees=50)
+        cfg = BenchConfig(
+            folds=3, n_particles=50, max_iter=100, epfpg_iter=100, bp_epochs=50, rf_trees=50
+        )
     out_dir = Path(os.environ.get("LOCMAP_BENCH_OUT", ROOT / "results" / "bench_rssi"))
     rows: list[dict] = []
     uci = _datasets_dir() / "wifi_localization.txt"

@@ -186,6 +186,22 @@ def summary_markdown(rows: Sequence[dict], config) -> str:
             )
         lines.append("| " + " | ".join(cells) + " |")
     note = f"\n\nMeans over {n_seeds} seed(s)" + (" (± sample std)." if n_seeds > 1 else ".")
+    for world in dict.fromkeys(w for w, _ in order):
+        ref = [r for r in rows if r["world"] == world]
+        pos = [_num(r.get("positive_rate")) for r in ref]
+        n = [_num(r.get("n_test")) for r in ref]
+        tm = [_num(r.get("time_rmse_mean_s")) for r in ref]
+        pos, n, tm = (np.nanmean(v) if np.isfinite(v).any() else math.nan for v in (pos, n, tm))
+        if math.isfinite(pos):
+            note += (
+                f" {world}: {n:.0f} test strips, {100 * pos:.1f} % traversable (the accuracy of "
+                f"always answering 'traversable')"
+                + (
+                    f"; predicting the mean time gives {tm:.3f} s RMSE."
+                    if math.isfinite(tm)
+                    else "."
+                )
+            )
     return "\n".join(lines) + note
 
 

@@ -41,6 +41,7 @@ _EXPORTS = {
     "PSOGSAClassifier": "rssi.psogsa",
     "PSOGSARegressor": "rssi.psogsa",
     "psogsa_minimize": "rssi.psogsa",
+    "swarm_fitness": "rssi.psogsa",
     "EPFPGClassifier": "rssi.epfpg",
     "EPFPGRegressor": "rssi.epfpg",
     "MultilaterationRegressor": "rssi.conventional",

@@ -51,10 +51,15 @@ class BenchConfig:
         Subset of ``bp, elm, fpg, epfpg, knn, rf``.
     fill_dbm : float
         Replaces "not heard" before training.
-    n_particles, max_iter : int
-        FPG / EP-FPG swarm size and iterations.
+    n_particles : int
+        FPG / EP-FPG swarm size.
+    max_iter : int
+        FPG / EP-FPG iterations.
     n_hidden : int
-        Hidden neurons of the FPG / EP-FPG networks.
+        Hidden neurons of the BP and FPG networks (FPG's default, the authors' 20).
+    epfpg_hidden, epfpg_iter : int or None
+        EP-FPG's hidden neurons and iterations; None: EP-FPG's own defaults (10 tanh units,
+        3000 iterations; see :mod:`rssi.epfpg`), which differ from FPG's.
     elm_hidden : int
         Hidden neurons of the stand-alone ELM.
     bp_epochs : int
@@ -70,6 +75,8 @@ class BenchConfig:
     n_particles: int = 200
     max_iter: int = 500
     n_hidden: int = 20
+    epfpg_hidden: int | None = None
+    epfpg_iter: int | None = None
     elm_hidden: int = 100
     bp_epochs: int = 300
     rf_trees: int = 200
@@ -83,6 +90,10 @@ class BenchConfig:
             v = getattr(self, name)
             if not isinstance(v, int) or v < (2 if name in ("folds", "n_particles") else 1):
                 raise ConfigError(f"{name}: expected a positive integer, got {v!r}")
+        for name in ("epfpg_hidden", "epfpg_iter"):
+            v = getattr(self, name)
+            if v is not None and (not isinstance(v, int) or isinstance(v, bool) or v < 1):
+                raise ConfigError(f"{name}: expected a positive integer or None, got {v!r}")
         if not isinstance(self.rf_trees, int) or self.rf_trees < 1:
             raise ConfigError(f"rf_trees: expected a positive integer, got {self.rf_trees!r}")
 
@@ -112,7 +123,12 @@ def _make(method: str, task: str, cfg: BenchConfig, seed: int):
     if method == "fpg":
         return (PSOGSAClassifier if clf else PSOGSARegressor)(**swarm)
     if method == "epfpg":
-        return (EPFPGClassifier if clf else EPFPGRegressor)(**swarm)
+        ep = {"n_particles": cfg.n_particles, "random_state": seed}
+        if cfg.epfpg_hidden is not None:
+            ep["n_hidden"] = cfg.epfpg_hidden
+        if cfg.epfpg_iter is not None:
+            ep["max_iter"] = cfg.epfpg_iter
+        return (EPFPGClassifier if clf else EPFPGRegressor)(**ep)
     if method == "knn":
         return knn_fingerprinting(5, classifier=clf)
     if method == "rf":
@@ -162,6 +178,7 @@ def _fit_score(est, method, task, X, y, tr, te):
     if method in NETWORKS:
         curves = {
             "validation": np.asarray(est.validation_curve_, dtype=float),
+            "train": np.asarray(est.train_curve_, dtype=float),
             "n_evals": np.asarray(est.n_evals_curve_, dtype=float),
             "loss": np.asarray(est.loss_curve_, dtype=float),
         }
@@ -238,6 +255,42 @@ def _evals_to_reach(curve: np.ndarray, evals: np.ndarray, target: float, higher:
     return None if hit.size == 0 else int(evals[hit[0]])
 
 
+def _reach_bp_row(ds_name, task, protocol, have, curve_key, higher, target_name) -> dict:
+    """Fitness evaluations FPG and EP-FPG need to reach BP's final accuracy (or error).
+
+    ``curve_key`` is ``validation`` (held-out fold) or ``train`` (the training fold). The
+    target is BP's final metric averaged over the folds; the swarm methods are scored on
+    their fold-averaged curve (``*_evals_to_target``) and fold by fold
+    (``*_evals_to_target_folds``, None where a fold never reaches it).
+    """
+    mean = {m: _mean_curve(c, curve_key) for m, c in have.items()}
+    evals = {m: _mean_curve(c, "n_evals") for m, c in have.items()}
+    target = float(mean["bp"][-1])
+    row = {
+        "bench": "rssi_convergence",
+        "dataset": ds_name,
+        "task": task,
+        "protocol": protocol,
+        "target": target_name,
+        "curve": "held-out fold" if curve_key == "validation" else "training fold",
+        "target_value": target,
+    }
+    for m in ("fpg", "epfpg"):
+        if m in mean:
+            row[f"{m}_evals_to_target"] = _evals_to_reach(mean[m], evals[m], target, higher)
+            row[f"{m}_final"] = float(mean[m][-1])
+            row[f"{m}_total_evals"] = int(evals[m][-1])
+            per_fold = [
+                _evals_to_reach(c[curve_key], c["n_evals"], target, higher) for c in have[m]
+            ]
+            row[f"{m}_evals_to_target_folds"] = per_fold
+            row[f"{m}_folds_reaching"] = sum(v is not None for v in per_fold)
+    if "epfpg" in mean and "fpg" in mean:
+        a, b = row["epfpg_evals_to_target"], row["fpg_evals_to_target"]
+        row["epfpg_faster_than_fpg"] = a is not None and (b is None or a < b)
+    return row
+
+
 def _convergence(ds_name, task, protocol, curves_out, out_dir: Path | None) -> tuple[list, list]:
     """Rows on reaching BP's final accuracy, and the convergence PNGs."""
     key = {m: curves_out.get((task, protocol, m)) for m in NETWORKS}
@@ -248,29 +301,10 @@ def _convergence(ds_name, task, protocol, curves_out, out_dir: Path | None) -> t
     higher = task == "classification"
     mean = {m: _mean_curve(c, "validation") for m, c in have.items()}
     evals = {m: _mean_curve(c, "n_evals") for m, c in have.items()}
-    if "bp" in mean:
-        target = float(mean["bp"][-1])
-        row = {
-            "bench": "rssi_convergence",
-            "dataset": ds_name,
-            "task": task,
-            "protocol": protocol,
-            "target": "bp_final",
-            "target_value": target,
-        }
-        for m in ("fpg", "epfpg"):
-            if m in mean:
-                row[f"{m}_evals_to_target"] = _evals_to_reach(mean[m], evals[m], target, higher)
-                row[f"{m}_final"] = float(mean[m][-1])
-                row[f"{m}_total_evals"] = int(evals[m][-1])
-                per_fold = [
-                    _evals_to_reach(c["validation"], c["n_evals"], target, higher) for c in have[m]
-                ]
-                row[f"{m}_folds_reaching"] = sum(v is not None for v in per_fold)
-        a, b = row.get("epfpg_evals_to_target"), row.get("fpg_evals_to_target")
-        if "epfpg" in mean and "fpg" in mean:
-            row["epfpg_faster_than_fpg"] = a is not None and (b is None or a < b)
-        rows.append(row)
+    for target_name, curve_key in (("bp_final", "validation"), ("bp_final_train", "train")):
+        if "bp" not in have:
+            break
+        rows.append(_reach_bp_row(ds_name, task, protocol, have, curve_key, higher, target_name))
     if "epfpg" in mean and "fpg" in mean:
         ep, fp = mean["epfpg"], mean["fpg"]
         row = {
@@ -443,10 +477,11 @@ def format_table(rows: list[dict]) -> str:
             f"| {r['mean']:.4f} | {r['std']:.4f} | {r['fit_s_mean']:.2f} |"
         )
     for r in rows:
-        if r.get("bench") == "rssi_convergence" and r.get("target") == "bp_final":
+        if r.get("bench") == "rssi_convergence" and r.get("target", "").startswith("bp_final"):
             lines.append("")
             lines.append(
-                f"{r['dataset']} {r['task']} ({r['protocol']}): BP final {r['target_value']:.4f}; "
+                f"{r['dataset']} {r['task']} ({r['protocol']}, {r['curve']}): "
+                f"BP final {r['target_value']:.4f}; "
                 f"evaluations to reach it: EP-FPG {r.get('epfpg_evals_to_target')}, "
                 f"FPG {r.get('fpg_evals_to_target')} (None = not reached)"
             )

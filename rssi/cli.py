@@ -27,8 +27,16 @@ def configure_bench_rssi(parser: argparse.ArgumentParser):
         help="comma-separated subset of bp,elm,fpg,epfpg,knn,rf (default: all)",
     )
     parser.add_argument("--particles", type=int, default=200, help="FPG/EP-FPG swarm size")
-    parser.add_argument("--iterations", type=int, default=500, help="FPG/EP-FPG iterations")
-    parser.add_argument("--hidden", type=int, default=20, help="hidden neurons (BP/FPG/EP-FPG)")
+    parser.add_argument(
+        "--iterations",
+        type=int,
+        help="FPG and EP-FPG iterations (default: FPG 500, EP-FPG its own default, 3000)",
+    )
+    parser.add_argument(
+        "--hidden",
+        type=int,
+        help="hidden neurons of BP, FPG and EP-FPG (default: BP and FPG 20, EP-FPG 10)",
+    )
     parser.add_argument("--elm-hidden", type=int, default=100, help="hidden neurons of the ELM")
     parser.add_argument("--epochs", type=int, default=300, help="BP epochs")
     parser.add_argument("--trees", type=int, default=200, help="random forest trees")
@@ -43,14 +51,17 @@ def _run(args: argparse.Namespace) -> int:
 
     from rssi.benchmark import BenchConfig, format_table, run_benchmark
 
+    defaults = BenchConfig()
     cfg = BenchConfig(
         folds=args.folds,
         seed=args.seed,
         methods=tuple(m.strip() for m in args.methods.split(",") if m.strip()),
         fill_dbm=args.fill_dbm,
         n_particles=args.particles,
-        max_iter=args.iterations,
-        n_hidden=args.hidden,
+        max_iter=defaults.max_iter if args.iterations is None else args.iterations,
+        n_hidden=defaults.n_hidden if args.hidden is None else args.hidden,
+        epfpg_iter=args.iterations,
+        epfpg_hidden=args.hidden,
         elm_hidden=args.elm_hidden,
         bp_epochs=args.epochs,
         rf_trees=args.trees,

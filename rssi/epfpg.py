@@ -5,11 +5,40 @@ networks solved in one step by an ELM (random hidden layer, least-squares output
 Eq. 4.14); their initial velocities are damped so that the swarm does not throw the good
 solutions away in its first moves. The rest of the swarm and the PSO-GSA update are those
 of :mod:`rssi.psogsa`. Because PSO-GSA keeps its global best, the trained network is never
-worse (in training MSE) than the best ELM seed.
+worse (in training fitness) than the best ELM seed.
+
+Defaults. The swarm settings (200 particles, ``G0 = 1``, ``alpha = 20``, ``c1 = c2 = 1``,
+inertia 0.9 -> 0.4, 10 ELM seeds with velocities damped by 0.1) are the authors' and the
+issue's. The network and the fitness differ from plain FPG's (20 logistic units, MSE):
+classifiers minimise the softmax cross-entropy plus a weight decay ``l2 = 1`` (on
+scikit-learn's MLP ``alpha`` scale) of a 10-unit tanh network. These were chosen on
+training data only, by inner cross-validation within the outer training folds of the
+UCI Wi-Fi benchmark (stratified 10-fold, seed 0):
+
+- loss, activation and ``l2``: a 5-fold inner CV on each of the 10 outer training folds
+  over {logistic, tanh} x {MSE, cross-entropy} x alpha in {0.1, 1, 3}, with a fully trained
+  L-BFGS network of the same shape (scikit-learn's MLP) as a cheap stand-in for the swarm:
+  tanh + cross-entropy won in 6 of the 10 outer folds, with alpha = 1 the most frequent;
+- ``l2`` in {0.3, 1, 3} and ``elm_rescale`` on/off with EP-FPG itself, 3-fold inner CV on
+  the training rows of outer folds 0 and 1 (inner accuracy 97.81 / 98.06 / 98.00 %;
+  rescaled seeds 98.06 % against 97.83 %);
+- ``max_iter = 3000``: the inner CV preferred it to 2000 (98.19 % against 98.06 %), and
+  2000 iterations took 18-20 s on 1800 rows, so 3000 stay well under the 60 s budget;
+  ``n_hidden = 10`` for time: 15 units (98.14 %) were within the inner CV's noise of 10
+  at 1.5x the cost per iteration.
+
+The ELM seeds are ridge-regularised (``elm_alpha = 1``), differ by their random hidden
+layers, and solve the least-squares problem of Eq. 4.14 on the one-hot targets whatever the
+fitness; with the cross-entropy, each seed's output layer is then scaled by the one factor
+that minimises its fitness (``elm_rescale``). No output-layer refit follows the swarm: in
+exploratory runs a least-squares (ELM-style) refit of the output layer on the best
+particle's hidden layer lowered accuracy under the cross-entropy fitness.
 
 Particle ``k < n_elm`` is the network of
 ``ELM*(n_hidden, activation, alpha=elm_alpha, weight_scale=init_range,
-random_state=elm_random_states_[k])`` fitted on the same data, bit for bit.
+random_state=elm_random_states_[k])`` fitted on the same data, bit for bit, with its output
+layer multiplied by ``elm_output_scale_[k]`` (1 for the MSE fitness; for the cross-entropy
+the softmax temperature that minimises the seed's fitness, see ``elm_rescale``).
 """
 
 from __future__ import annotations
@@ -20,7 +49,7 @@ from sklearn.base import ClassifierMixin, RegressorMixin
 from locmap.errors import ConfigError
 from rssi.elm import elm_hidden, elm_output_layer
 from rssi.network import ACTIVATIONS, Layout, ProbaMixin, _check_float, _check_int
-from rssi.psogsa import _PARAMS_DOC, _PSOGSABase
+from rssi.psogsa import _PARAMS_DOC, _PSOGSABase, swarm_fitness
 
 __all__ = ["EPFPGClassifier", "EPFPGRegressor"]
 
@@ -28,10 +57,10 @@ __all__ = ["EPFPGClassifier", "EPFPGRegressor"]
 class _EPFPGBase(_PSOGSABase):
     def __init__(
         self,
-        n_hidden: int = 20,
-        activation: str = "logistic",
+        n_hidden: int = 10,
+        activation: str = "tanh",
         n_particles: int = 200,
-        max_iter: int = 500,
+        max_iter: int = 3000,
         g0: float = 1.0,
         alpha: float = 20.0,
         c1: float = 1.0,
@@ -42,9 +71,12 @@ class _EPFPGBase(_PSOGSABase):
         velocity_init: float = 0.1,
         v_max: float | None = None,
         swarm_dtype: str = "float32",
+        fitness: str = "auto",
+        l2: float = 1.0,
         n_elm: int = 10,
-        elm_alpha: float = 1e-6,
+        elm_alpha: float = 1.0,
         elm_velocity_damping: float = 0.1,
+        elm_rescale: bool = True,
         random_state=None,
     ):
         super().__init__(
@@ -62,11 +94,14 @@ class _EPFPGBase(_PSOGSABase):
             velocity_init=velocity_init,
             v_max=v_max,
             swarm_dtype=swarm_dtype,
+            fitness=fitness,
+            l2=l2,
             random_state=random_state,
         )
         self.n_elm = n_elm
         self.elm_alpha = elm_alpha
         self.elm_velocity_damping = elm_velocity_damping
+        self.elm_rescale = elm_rescale
 
     def _validate_hyperparameters(self) -> None:
         super()._validate_hyperparameters()
@@ -75,6 +110,8 @@ class _EPFPGBase(_PSOGSABase):
             raise _config_error(self, "n_elm", f"must be <= n_particles ({self.n_particles})")
         _check_float(self, "elm_alpha", 0.0)
         _check_float(self, "elm_velocity_damping", 0.0, 1.0)
+        if not isinstance(self.elm_rescale, bool | np.bool_):
+            raise _config_error(self, "elm_rescale", "must be True or False")
 
     def _initial_swarm(self, layout: Layout, Xs, T, rng):
         # ELM seeds first (their generators drawn from rng before anything else), so that
@@ -82,19 +119,55 @@ class _EPFPGBase(_PSOGSABase):
         seeds = [int(s) for s in rng.integers(0, 2**31 - 1, size=self.n_elm)]
         X0, V0 = super()._initial_swarm(layout, Xs, T, rng)
         act = ACTIVATIONS[self.activation]
-        elm_loss = []
+        rescale = self._fitness_name() == "cross_entropy" and bool(self.elm_rescale)
+        elm_loss, scales = [], []
         for k, seed in enumerate(seeds):
             W, b = elm_hidden(
                 Xs.shape[1], self.n_hidden, float(self.init_range), np.random.default_rng(seed)
             )
             H = act(Xs @ W + b)
             beta, bias = elm_output_layer(H, T, float(self.elm_alpha))
+            if rescale:
+                s = _fit_logit_scale(H @ beta + bias, T, beta, float(self.l2))
+                beta, bias = s * beta, s * bias
+                scales.append(s)
             X0[k] = layout.pack([(W, b), (beta, bias)])
             V0[k] *= self.elm_velocity_damping
             elm_loss.append(float(np.mean((H @ beta + bias - T) ** 2)))
         self.elm_random_states_ = seeds
-        self.elm_loss_ = np.asarray(elm_loss)
+        self.elm_output_scale_ = np.asarray(scales) if rescale else np.ones(len(seeds))
+        if self._fitness_name() == "mse" and float(self.l2) == 0.0:
+            # float64, independent of swarm_dtype: the seeds' least-squares residual
+            self.elm_loss_ = np.asarray(elm_loss)
+        else:
+            self.elm_loss_ = swarm_fitness(
+                layout, X0[: self.n_elm], Xs, T, self.activation,
+                self._fitness_name(), float(self.l2), np.float64,
+            )  # fmt: skip
         return X0, V0
+
+
+def _fit_logit_scale(Z: np.ndarray, T: np.ndarray, beta: np.ndarray, l2: float) -> float:
+    """The factor ``s > 0`` on an ELM's output layer that minimises the EP-FPG fitness.
+
+    An ELM fits the one-hot targets by least squares, so its outputs ``Z (N, K)`` lie near
+    0 and 1: as logits of a softmax they are far too flat, and its cross-entropy is no
+    better than a random network's. ``s`` (a softmax temperature) is the minimiser of
+    ``CE(s Z) + 0.5 l2 s^2 |beta|^2 / N``, a convex function of ``s``; the arg-max of the
+    outputs, and with it every prediction of the ELM, is unchanged.
+    """
+    from scipy.optimize import minimize_scalar
+    from scipy.special import logsumexp
+
+    y = np.argmax(T, axis=1)
+    z_true = Z[np.arange(len(y)), y]
+    pen = 0.5 * l2 * float(np.sum(beta**2)) / len(y)
+
+    def f(s):
+        return float(np.mean(logsumexp(s * Z, axis=1) - s * z_true)) + pen * s * s
+
+    res = minimize_scalar(f, bounds=(1e-3, 1e3), method="bounded", options={"xatol": 1e-6})
+    return float(res.x) if f(res.x) < f(1.0) else 1.0
 
 
 def _config_error(est, name: str, msg: str) -> ConfigError:
@@ -104,17 +177,33 @@ def _config_error(est, name: str, msg: str) -> ConfigError:
 _EP_DOC = (
     _PARAMS_DOC.split("    random_state")[0]
     + """    n_elm : int
-        Particles of the initial swarm replaced by ELM solutions (0 gives plain FPG).
+        Particles of the initial swarm replaced by ELM solutions (0 gives plain FPG with
+        the same network and fitness).
     elm_alpha : float
         Ridge penalty of the ELM output layers (0: pseudo-inverse).
     elm_velocity_damping : float
         Factor in [0, 1] on the initial velocities of the ELM particles.
+    elm_rescale : bool
+        With the cross-entropy fitness, multiply each ELM seed's output layer by the factor
+        that minimises its fitness (a softmax temperature, fitted in one dimension; the
+        seed's predictions are unchanged). Without it the least-squares outputs, near 0
+        and 1, are too flat a softmax to beat random particles in cross-entropy.
     random_state : int, RandomState or None
 
     Attributes
     ----------
     See :class:`~rssi.psogsa.PSOGSAClassifier`; also ``elm_random_states_`` (n_elm,) the
-    seeds of the ELM particles and ``elm_loss_`` (n_elm,) their training MSE.
+    seeds of the ELM particles, ``elm_output_scale_`` (n_elm,) the factors on their output
+    layers (ones unless ``elm_rescale`` applies) and ``elm_loss_`` (n_elm,) their fitness
+    (float64; the training MSE for ``fitness="mse"``, ``l2=0``).
+
+    Notes
+    -----
+    EP-FPG's defaults differ from :class:`~rssi.psogsa.PSOGSAClassifier`'s: a 10-unit tanh
+    network, ``max_iter=3000``, ``fitness="auto"`` (softmax cross-entropy for classifiers,
+    MSE for regressors), ``l2=1``, ``elm_alpha=1``; the module docstring says how they were
+    chosen. ``n_elm=0, n_hidden=20, activation="logistic", max_iter=500, fitness="mse",
+    l2=0`` is plain FPG.
 """
 )
 

@@ -714,6 +714,7 @@ def rssi_epfpg(
     max_iter: int = 200,
     n_elm: int = 10,
     elm_alpha: float = 1e-6,
+    l2: float = 0.0,
     fill_dbm: float = -100.0,
     holdout_fraction: float = 0.2,
     random_state: int = 0,
@@ -727,6 +728,9 @@ def rssi_epfpg(
         "max_iter": max_iter,
         "n_elm": n_elm,
         "elm_alpha": elm_alpha,
+        # the localizer's fix model keeps the thesis' plain MSE fitness (EPFPGRegressor's
+        # default weight decay, chosen for the UCI classification benchmark, is not used)
+        "l2": l2,
     }
     common = _common(
         survey,

@@ -2,8 +2,10 @@
 
 Every particle is one network: all its weights and biases in one flat vector (the
 :class:`~rssi.network.Layout` order), its fitness the mean squared error on the training
-set. One iteration evaluates the whole swarm in one batched forward pass, then moves it
-with the PSO-GSA update of the thesis' Eq. 4.19:
+set (FPG, as the thesis and the authors' code), or optionally, for classifiers, the softmax
+cross-entropy; either with an optional L2 weight decay (:func:`swarm_fitness`; EP-FPG's
+defaults use both). One iteration evaluates the whole swarm in one batched forward pass,
+then moves it with the PSO-GSA update of the thesis' Eq. 4.19:
 
 ``G(t) = G0 exp(-alpha t / T)``;
 masses from fitness, ``m_i = (fit_i - worst) / (best - worst)``, ``M_i = m_i / sum_j m_j``;
@@ -26,6 +28,7 @@ from collections.abc import Callable
 import numpy as np
 from sklearn.base import ClassifierMixin, RegressorMixin
 
+from locmap.errors import ConfigError
 from rssi.network import (
     ACTIVATIONS,
     Layout,
@@ -37,7 +40,19 @@ from rssi.network import (
     forward,
 )
 
-__all__ = ["PSOGSAClassifier", "PSOGSARegressor", "psogsa_minimize", "swarm_mse"]
+__all__ = [
+    "FITNESSES",
+    "PSOGSAClassifier",
+    "PSOGSARegressor",
+    "psogsa_minimize",
+    "swarm_fitness",
+    "swarm_mse",
+]
+
+#: Fitness functions of the swarm methods: ``mse`` against one-hot / standardised targets (the
+#: thesis), ``cross_entropy`` of the softmax of the outputs (classifiers only); ``auto`` (EP-FPG)
+#: is cross-entropy for classifiers and MSE for regressors.
+FITNESSES = ("mse", "cross_entropy")
 
 # Upper bound on the elements of one (chunk, N, width) activation array in swarm_mse: the
 # swarm is evaluated in chunks of particles so that memory stays near 8 bytes x this.
@@ -85,6 +100,77 @@ def swarm_mse(
         o -= T
         out[s : s + chunk] = np.einsum("pnk,pnk->p", o, o) / T.size
     return out
+
+
+def _swarm_cross_entropy(layout: Layout, theta, Xs_t, T_t, activation, dtype) -> np.ndarray:
+    """Mean softmax cross-entropy of every one-hidden-layer network of a swarm.
+
+    Works in a transposed layout, ``(P, units, N)``: the reductions over the K outputs are
+    then elementwise operations on contiguous rows, about 5x faster than numpy's reductions
+    over a short last axis ``(P, N, K)`` (measured 8 ms against 42 ms per 200-particle swarm,
+    1800 rows, 10 hidden units).
+    """
+    act = ACTIVATIONS[activation]
+    N = Xs_t.shape[1]
+    width = max(layout.sizes[1:])
+    chunk = max(1, _CHUNK_ELEMENTS // max(1, N * width))
+    out = np.empty(theta.shape[0])
+    for s in range(0, theta.shape[0], chunk):
+        (W1, b1), (W2, b2) = layout.unpack(theta[s : s + chunk].astype(dtype))
+        A = np.matmul(W1.transpose(0, 2, 1), Xs_t)
+        A += b1.transpose(0, 2, 1)
+        A = act(A)
+        O = np.matmul(W2.transpose(0, 2, 1), A)
+        O += b2.transpose(0, 2, 1)
+        O -= O.max(axis=1, keepdims=True)  # log-sum-exp shift: no overflow in exp
+        # sum_n O[p, y_n, n] as one matrix-vector product (einsum: 5x slower here)
+        true_logit = O.reshape(O.shape[0], -1) @ T_t.reshape(-1)
+        np.exp(O, out=O)
+        lse = O.sum(axis=1)
+        np.log(lse, out=lse)
+        out[s : s + chunk] = (lse.sum(axis=1, dtype=np.float64) - true_logit) / N
+    return out
+
+
+def swarm_fitness(
+    layout: Layout,
+    theta: np.ndarray,
+    Xs: np.ndarray,
+    T: np.ndarray,
+    activation: str,
+    fitness: str = "mse",
+    l2: float = 0.0,
+    dtype=np.float64,
+) -> np.ndarray:
+    """Fitness of every network of a swarm: data loss plus an optional L2 penalty.
+
+    Parameters
+    ----------
+    layout, theta, Xs, T, activation, dtype
+        As :func:`swarm_mse`.
+    fitness : {"mse", "cross_entropy"}
+        ``mse``: :func:`swarm_mse`. ``cross_entropy``: ``mean_n(logsumexp(o_n) - o_n . T_n)``,
+        the softmax cross-entropy against one-hot targets ``T`` (one hidden layer only).
+    l2 : float
+        Weight decay, as scikit-learn's MLP ``alpha``: ``0.5 * l2 * sum(W**2) / N`` over the
+        weights of every layer (not the biases) is added.
+
+    Returns
+    -------
+    (P,) float64
+    """
+    dtype = np.dtype(dtype)
+    if fitness == "mse":
+        out = swarm_mse(layout, theta, Xs, T, activation, dtype)
+    elif fitness == "cross_entropy":
+        if len(layout.sizes) != 3:
+            raise ValueError("cross_entropy fitness is implemented for one hidden layer")
+        Xs_t = np.ascontiguousarray(np.asarray(Xs, dtype=dtype).T)
+        T_t = np.ascontiguousarray(np.asarray(T, dtype=dtype).T)
+        out = _swarm_cross_entropy(layout, theta, Xs_t, T_t, activation, dtype)
+    else:
+        raise ValueError(f"unknown fitness {fitness!r}; choose from {', '.join(FITNESSES)}")
+    return out + _l2_penalty(layout, theta, float(l2), Xs.shape[0])
 
 
 def psogsa_minimize(
@@ -183,6 +269,16 @@ def psogsa_minimize(
     }
 
 
+def _l2_penalty(layout: Layout, theta: np.ndarray, l2: float, n: int):
+    """``0.5 * l2 * sum(W**2) / n`` per particle (weights only), or 0."""
+    if l2 <= 0:
+        return 0.0
+    sq = np.zeros(theta.shape[0])
+    for W, _ in layout.unpack(theta):
+        sq += np.einsum("pij,pij->p", W, W)
+    return 0.5 * l2 * sq / n
+
+
 class _PSOGSABase(NetworkEstimator):
     def __init__(
         self,
@@ -200,6 +296,8 @@ class _PSOGSABase(NetworkEstimator):
         velocity_init: float = 0.1,
         v_max: float | None = None,
         swarm_dtype: str = "float32",
+        fitness: str = "mse",
+        l2: float = 0.0,
         random_state=None,
     ):
         self.n_hidden = n_hidden
@@ -216,7 +314,15 @@ class _PSOGSABase(NetworkEstimator):
         self.velocity_init = velocity_init
         self.v_max = v_max
         self.swarm_dtype = swarm_dtype
+        self.fitness = fitness
+        self.l2 = l2
         self.random_state = random_state
+
+    def _fitness_name(self) -> str:
+        """The fitness actually used (resolves EP-FPG's ``auto``)."""
+        if self.fitness == "auto":
+            return "cross_entropy" if self._is_classifier() else "mse"
+        return self.fitness
 
     def _validate_hyperparameters(self) -> None:
         _check_int(self, "n_hidden", 1)
@@ -231,6 +337,32 @@ class _PSOGSABase(NetworkEstimator):
         if self.v_max is not None:
             _check_float(self, "v_max", 0.0, strict=True)
         _check_choice(self, "swarm_dtype", {"float32", "float64"})
+        _check_choice(self, "fitness", set(FITNESSES) | {"auto"})
+        if self._fitness_name() == "cross_entropy" and not self._is_classifier():
+            raise ConfigError(
+                f"{type(self).__name__}.fitness: 'cross_entropy' needs class labels; "
+                "regressors use 'mse'"
+            )
+        _check_float(self, "l2", 0.0)
+
+    def _swarm_fitness_fn(self, layout: Layout, Xs, T):
+        """``theta (P, D) -> (P,)``: the fitness PSO-GSA minimises, in ``swarm_dtype``."""
+        dtype = np.dtype(self.swarm_dtype)
+        Xd, Td = Xs.astype(dtype), T.astype(dtype)
+        act, name, l2 = self.activation, self._fitness_name(), float(self.l2)
+        if name == "cross_entropy":
+            # transposed once here, not once per iteration
+            Xt, Tt = np.ascontiguousarray(Xd.T), np.ascontiguousarray(Td.T)
+
+            def fn(theta):
+                out = _swarm_cross_entropy(layout, theta, Xt, Tt, act, dtype)
+                return out + _l2_penalty(layout, theta, l2, Xs.shape[0])
+
+            return fn
+        return lambda theta: (
+            swarm_mse(layout, theta, Xd, Td, act, dtype)
+            + _l2_penalty(layout, theta, l2, Xs.shape[0])
+        )
 
     def _initial_swarm(self, layout: Layout, Xs, T, rng):
         """Positions and velocities ``(P, D)``: uniform in the init ranges (FPG)."""
@@ -243,12 +375,8 @@ class _PSOGSABase(NetworkEstimator):
         layout = Layout((Xs.shape[1], self.n_hidden, T.shape[1]))
         X0, V0 = self._initial_swarm(layout, Xs, T, rng)
         self.initial_swarm_ = X0.copy()
-        act = self.activation
-        dtype = np.dtype(self.swarm_dtype)
-        Xd, Td = Xs.astype(dtype), T.astype(dtype)
-
         res = psogsa_minimize(
-            lambda theta: swarm_mse(layout, theta, Xd, Td, act, dtype),
+            self._swarm_fitness_fn(layout, Xs, T),
             X0,
             V0,
             max_iter=int(self.max_iter),
@@ -296,6 +424,13 @@ _PARAMS_DOC = """
     swarm_dtype : {"float32", "float64"}
         Precision of the swarm's batched forward pass (the fitness); float32 is about twice
         as fast. The returned network and its predictions are float64.
+    fitness : {"mse", "cross_entropy"}
+        What the swarm minimises (:func:`swarm_fitness`): the MSE against one-hot (or
+        standardised) targets, as the thesis and the authors' code; or, classifiers only,
+        the softmax cross-entropy.
+    l2 : float
+        Weight decay added to the fitness, scaled as scikit-learn's MLP ``alpha``:
+        ``0.5 * l2 * sum(W**2) / N`` over the weights (not the biases); 0 by default.
     random_state : int, RandomState or None
 
     Attributes

@@ -105,3 +105,45 @@ def test_run_benchmark_in_memory_without_figures(wifi_data):
     assert accs["elm"] > 0.8 and accs["knn"] > 0.8
     with pytest.raises(ConfigError, match="folds"):
         run_benchmark(wifi_data, config=BenchConfig(folds=1))
+
+
+def test_evals_to_bp_rows_on_held_out_and_training_folds(wifi_data):
+    from rssi.benchmark import _make
+
+    cfg = BenchConfig(
+        folds=2, methods=("bp", "fpg", "epfpg"), n_particles=10, max_iter=6, epfpg_iter=9,
+        epfpg_hidden=5, n_hidden=6, bp_epochs=20, regression=False,
+    )  # fmt: skip
+    rows = run_benchmark(wifi_data, config=cfg, progress=False)["rows"]
+    reach = {r["target"]: r for r in rows if r["bench"] == "rssi_convergence"}
+    assert set(reach) == {"bp_final", "bp_final_train", "epfpg_vs_fpg"}
+    assert reach["bp_final"]["curve"] == "held-out fold"
+    assert reach["bp_final_train"]["curve"] == "training fold"
+    # EP-FPG's own hidden size and iterations, FPG's from n_hidden / max_iter
+    assert reach["bp_final"]["epfpg_total_evals"] == 10 * 9
+    assert reach["bp_final"]["fpg_total_evals"] == 10 * 6
+    ep = _make("epfpg", "classification", cfg, 0)
+    assert (ep.n_hidden, ep.max_iter) == (5, 9)
+    ep = _make("epfpg", "classification", BenchConfig(), 0)
+    assert (ep.n_hidden, ep.max_iter) == (10, 3000)  # EP-FPG's defaults
+    for r in (reach["bp_final"], reach["bp_final_train"]):
+        for m in ("fpg", "epfpg"):
+            folds = r[f"{m}_evals_to_target_folds"]
+            assert len(folds) == 2
+            assert r[f"{m}_folds_reaching"] == sum(v is not None for v in folds)
+            for v in folds:
+                assert v is None or (v % 10 == 0 and 10 <= v <= r[f"{m}_total_evals"])
+        a, b = r["epfpg_evals_to_target"], r["fpg_evals_to_target"]
+        assert r["epfpg_faster_than_fpg"] == (a is not None and (b is None or a < b))
+    with pytest.raises(ConfigError, match="epfpg_iter"):
+        BenchConfig(epfpg_iter=0).validate()
+
+
+def test_evals_to_reach_picks_the_first_crossing():
+    from rssi.benchmark import _evals_to_reach
+
+    curve = np.array([0.5, 0.7, 0.9, 0.8, 0.95])
+    evals = np.array([10, 20, 30, 40, 50])
+    assert _evals_to_reach(curve, evals, 0.9, higher=True) == 30
+    assert _evals_to_reach(curve, evals, 0.96, higher=True) is None
+    assert _evals_to_reach(-curve, evals, -0.7, higher=False) == 20
