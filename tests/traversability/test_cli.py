@@ -94,9 +94,6 @@ def test_default_model_constant_matches_registry_and_parser_does_not_import_torc
     from traversability.models import DEFAULT_MODEL
 
     assert trav_cli._DEFAULT_MODEL == DEFAULT_MODEL
-    code = (
-        "import sys, locmap.cli as c; c.build_parser(); "
-        "print('torch' in sys.modules)"
-    )
+    code = "import sys, locmap.cli as c; c.build_parser(); print('torch' in sys.modules)"
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "False"
