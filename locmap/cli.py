@@ -173,8 +173,12 @@ def _add_provided(sub, name: str, module: str, what: str, prefix: str = "") -> N
     configure = _provider(module, f"configure_{prefix}{name.replace('-', '_')}")
     label = f"{prefix.replace('_', ' ')}{name}"
     if configure is None:
-        p = sub.add_parser(name, help=f"(not built yet: needs {what})")
-        p.add_argument("args", nargs=argparse.REMAINDER, help=argparse.SUPPRESS)
+        # no option prefix: whatever follows (``--config x``) is swallowed as positionals, so
+        # the command reaches its one-line message instead of an argparse error
+        p = sub.add_parser(
+            name, help=f"(not built yet: needs {what})", prefix_chars="\x00", add_help=False
+        )
+        p.add_argument("args", nargs="*", help=argparse.SUPPRESS)
         p.set_defaults(func=_pending(label, what))
         _PENDING[label] = what
     else:

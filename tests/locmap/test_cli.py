@@ -44,14 +44,18 @@ def test_every_subcommand_has_help(capsys):
         assert "usage: locmap" in capsys.readouterr().out
 
 
-build_parser()  # fills _PENDING with the commands whose package is not built yet
+def test_a_command_whose_provider_is_missing_exits_2_with_one_line(monkeypatch, capsys):
+    import locmap.cli as cli
 
-
-@pytest.mark.parametrize("name", sorted(_PENDING))
-def test_pending_commands_exit_2_with_one_line(name, capsys):
-    assert main(name.split()) == 2
+    # every provider exists today; a command whose package is absent must still fail cleanly
+    monkeypatch.setitem(cli._PROVIDED, "study", ("locmap_no_such_pkg.cli", "a missing package"))
+    assert main(["study", "--config", "x.toml"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 1 and "not built yet" in err[0]
+    assert len(err) == 1 and "not built yet" in err[0] and "a missing package" in err[0]
+    assert "study" in _PENDING
+    monkeypatch.undo()
+    build_parser()
+    assert "study" not in _PENDING
 
 
 def test_localizers_lists_registry(capsys):
