@@ -650,6 +650,7 @@ def read_trialset(path: str | os.PathLike) -> TrialSet:
     Parameters
     ----------
     path : str or os.PathLike
+        The file, or a collection folder (:func:`collect_trials`) holding ``trials.h5``.
 
     Returns
     -------
@@ -663,6 +664,13 @@ def read_trialset(path: str | os.PathLike) -> TrialSet:
         message names the file and the field.
     """
     path = os.fspath(path)
+    if os.path.isdir(path):
+        inner = os.path.join(path, "trials.h5")
+        if not os.path.isfile(inner):
+            raise DatasetFormatError(
+                "a folder without trials.h5 (an unfinished collection? resume it)", path=path
+            )
+        path = inner
     if not os.path.exists(path):
         raise DatasetFormatError("no such file", path=path)
     try:

@@ -427,3 +427,15 @@ def test_dask_local_cluster_gives_the_same_bytes(reference, tmp_path):
     assert sorted(_manifest(out)["shards"]) == ["0", "1", "2", "3", "4"]
     _collect(out, resume=True)
     assert _bytes(out / MERGED_NAME) == reference[1]
+
+
+def test_read_trialset_accepts_a_finished_collection_folder(reference, tmp_path):
+    trials, _ = reference
+    out = tmp_path / "c"
+    _collect(out)
+    assert read_trialset(out).equals(trials)
+    empty = tmp_path / "unfinished"
+    empty.mkdir()
+    with pytest.raises(DatasetFormatError, match="without trials.h5") as exc:
+        read_trialset(empty)
+    assert str(empty) in str(exc.value)
