@@ -11,8 +11,11 @@ One JSON object a line:
 - ``class_balance``: traversable fraction, fail types and the time distribution of the
   (serial) sample; with ``--balance N`` of N more trials per world (lunar-v0, mars-v0).
 
-Run: .venv/bin/python benchmarks/collect.py [--world lunar-v0] [--trials 32] [--workers 2]
-     [--balance 0] [--resolution 0.05]
+- ``collect_full_plan`` (``--full-plan``): the whole plan collected as ``locmap collect``
+  does, timed end to end, followed by its ``class_balance``.
+
+Run: .venv/bin/python -m benchmarks.collect [--world lunar-v0] [--trials 32] [--workers 2]
+     [--balance 0] [--resolution 0.05] [--full-plan [--out DIR]]
 """
 
 from __future__ import annotations
@@ -103,6 +106,38 @@ def bench_rate(world: str, n_trials: int, workers: int, seed: int, params: Trial
     return row, ts
 
 
+def bench_full_plan(world: str, workers: int, params: TrialParams, out: str | None):
+    """The whole plan through :func:`collect_trials` as ``locmap collect`` runs it: measured,
+    not extrapolated (64-trial shards, ``workers`` processes, process start-up included)."""
+    terrain = get_terrain(world)
+    specs = plan_world(world)
+    with tempfile.TemporaryDirectory() as tmp:
+        t0 = time.perf_counter()
+        ts = collect_trials(
+            TrialRunner(world, params),
+            specs,
+            out or tmp,
+            world_id=world,
+            world_seed=terrain.spec.seed,
+            workers=workers,
+            progress=None,
+        )
+        wall_s = time.perf_counter() - t0
+    row = {
+        "bench": "collect_full_plan",
+        "world": world,
+        "workers": workers,
+        "trials": len(ts),
+        "wall_s": wall_s,
+        "wall_min": wall_s / 60.0,
+        "trials_per_s": len(ts) / wall_s,
+        "load_average_1min_at_end": os.getloadavg()[0],
+        "target_full_plan_min": 30.0,
+        "target_met": wall_s <= 1800.0,
+    }
+    return row, ts
+
+
 def bench_strips(world: str, trials: TrialSet) -> dict:
     terrain = get_terrain(world)
     poses = trials.start_pose
@@ -158,8 +193,18 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--resolution", type=float, default=0.05, help="collision cell (m)")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--rate-only", action="store_true", help="skip strips and balance")
+    parser.add_argument(
+        "--full-plan",
+        action="store_true",
+        help="also time the world's whole plan with --workers (lunar-v0: ~20 min on 2 cores)",
+    )
+    parser.add_argument("--out", help="with --full-plan: keep the collection in this folder")
     args = parser.parse_args(argv)
     params = TrialParams(collision_resolution_m=args.resolution)
+    if args.full_plan:
+        row, full = bench_full_plan(args.world, args.workers, params, args.out)
+        print(json.dumps(row), flush=True)
+        print(json.dumps(balance_row(full, args.world, "the whole plan")), flush=True)
     row, ts = bench_rate(args.world, args.trials, args.workers, args.seed, params)
     print(json.dumps(row), flush=True)
     if args.rate_only:

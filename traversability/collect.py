@@ -37,6 +37,7 @@ from __future__ import annotations
 import contextlib
 import math
 import os
+import weakref
 from collections.abc import Sequence
 from dataclasses import asdict, dataclass
 from typing import Any
@@ -324,6 +325,12 @@ def _trial_in(w, spec: TrialSpec, params: TrialParams) -> TrialResult:
     )
 
 
+#: The local world an unpickled :class:`TrialRunner` leaves to the next one in this process:
+#: ``owner`` (the runner's world and parameters), ``key`` (start x, y), ``world`` and
+#: ``runner`` (a weak reference to the runner that left it).
+_PROCESS_WORLD: dict = {}
+
+
 class TrialRunner:
     """A picklable ``trial_fn`` for :func:`~traversability.trialset.collect_trials`.
 
@@ -332,7 +339,9 @@ class TrialRunner:
     local world of the last start position: the next trial from the same sample cell (the
     plan orders a cell's headings together) only :meth:`~locmap.sim.world.World.reset` s it,
     which gives the same trajectory bit for bit as a fresh world (tested), so a result never
-    depends on which trials a process ran before.
+    depends on which trials a process ran before. Process backends send a fresh copy of the
+    runner with every task; the copies of one process pass that world on to each other
+    (``__setstate__``), so a cell's world is built once per process, not once per trial.
 
     Parameters
     ----------
@@ -345,12 +354,15 @@ class TrialRunner:
         self.params = params or TrialParams()
         self._key: tuple[float, float] | None = None
         self._world = None
+        self._shared = False
 
     def __call__(self, spec: TrialSpec) -> TrialResult:
         from locmap.sim.terrain import get_terrain
 
         if not isinstance(spec, TrialSpec):
             raise InputError(f"spec: expected a TrialSpec, got {type(spec).__name__}")
+        if self._shared:
+            self._adopt_process_world()
         key = (float(spec.x), float(spec.y))
         if self._world is not None and key == self._key:
             self._world.reset()
@@ -358,11 +370,37 @@ class TrialRunner:
             self.close()
             self._world = _cell_world(get_terrain(self.world), spec, self.params)
             self._key = key
-        return _trial_in(self._world, spec, self.params)
+        result = _trial_in(self._world, spec, self.params)
+        if self._shared:
+            _PROCESS_WORLD.update(
+                owner=self._slot_key(),
+                key=self._key,
+                world=self._world,
+                runner=weakref.ref(self),
+            )
+        return result
+
+    def _slot_key(self) -> str:
+        return repr((self.world, self.params))
+
+    def _adopt_process_world(self) -> None:
+        """Take over the local world this process kept for an equal runner (see __setstate__)."""
+        if self._world is not None or not _PROCESS_WORLD:
+            return
+        if _PROCESS_WORLD["runner"]() is not None:
+            return  # its runner is still in use (a scheduler may reuse one unpickled runner)
+        slot = dict(_PROCESS_WORLD)
+        _PROCESS_WORLD.clear()
+        if slot["owner"] == self._slot_key():
+            self._world, self._key = slot["world"], slot["key"]
+        else:
+            slot["world"].close()  # nobody else holds it
 
     def close(self) -> None:
         """Disconnect the kept pybullet client (idempotent)."""
         if self._world is not None:
+            if _PROCESS_WORLD.get("world") is self._world:
+                _PROCESS_WORLD.clear()
             self._world.close()
         self._world, self._key = None, None
 
@@ -371,9 +409,16 @@ class TrialRunner:
         return {"world": self.world, "params": self.params}
 
     def __setstate__(self, state: dict) -> None:
+        # joblib (loky) and Dask send the runner with every task, so a worker unpickles a new
+        # one per trial; without sharing, each would build the cell's local world again for
+        # every heading. An unpickled runner therefore hands its world on, through a
+        # one-entry per-process slot, to the next runner of the same world and parameters.
         self.__init__(state["world"], state["params"])
+        self._shared = True
 
     def __del__(self) -> None:
+        if self._shared and _PROCESS_WORLD.get("world") is self._world:
+            return  # kept for the next runner of this process
         with contextlib.suppress(Exception):
             self.close()
 

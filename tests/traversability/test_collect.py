@@ -93,6 +93,38 @@ def test_reused_world_gives_the_trial_of_a_fresh_one(flat_results):
     assert again.equals(results[2])
 
 
+def test_unpickled_runners_hand_the_cell_world_on(flat_results):
+    """Process backends unpickle one runner per task: the cell's world still serves them all."""
+    import gc
+    import pickle
+
+    import traversability.collect as collect
+
+    specs, results = flat_results
+    blob = pickle.dumps(TrialRunner("flat-v0"))
+    first = pickle.loads(blob)
+    assert first(specs[0]).equals(results[0])
+    world = first._world
+    del first
+    gc.collect()
+    second = pickle.loads(blob)  # as the next task of the same worker process
+    assert second(specs[1]).equals(results[1])
+    assert second._world is world  # reset, not rebuilt
+    # a runner with other parameters does not take it over: it is closed, a new one built
+    other = pickle.loads(pickle.dumps(TrialRunner("flat-v0", TrialParams(speed_m_s=1.0))))
+    del second
+    gc.collect()
+    other(specs[2])
+    assert other._world is not world and world.client is None
+    # while its runner lives, a world is not taken over (a scheduler may call it again)
+    third = pickle.loads(blob)
+    third(specs[2])
+    assert third._world is not other._world and other._world.client is not None
+    for r in (other, third):
+        r.close()
+    assert not collect._PROCESS_WORLD
+
+
 def test_wall_in_the_path_stalls_to_timeout(tmp_path):
     X, _ = _grid()
     w = _dem_world(tmp_path, "wall", np.where((X > 0.5) & (X < 1.0), 1.5, 0.0))
