@@ -14,7 +14,9 @@ large timm model trains for ``--budget-s`` seconds per task on at most ``--large
 strips (a fraction of one epoch on two cores: their full training is for a machine with a
 GPU, ``--device cuda``), and is scored on a stratified subset of ``--large-test`` test strips
 (inception_resnet_v2 alone needs ~20 ms a strip); the compact net is scored on that subset
-too, for the CNN-against-CNN checks. With the defaults (8000 strips, 15 epochs, 45 s) a run
+too, and so are the baselines (their 'optimal' fit on that subset), so that every target
+compares models on the same test rows (``test_*`` keys: the whole test part; ``subset_*``:
+the subset, reported in ``OUT/subset/``). With the defaults (8000 strips, 15 epochs, 45 s) a run
 took 19.3 min on the shared 2-core machine with other jobs running (load 2-3); an idle
 machine needs less (the compact net trains at ~1300 strips/s there).
 
@@ -130,6 +132,7 @@ def main(argv=None) -> int:
     _emit(meta)
 
     rows: list[dict] = []
+    sub_rows: list[dict] = []
     if not args.no_baselines:
         for r in run_baselines(
             ds.subset(tr), ds.subset(te), random_state=args.seed, upd_max_iter=args.upd_max_iter
@@ -137,8 +140,19 @@ def main(argv=None) -> int:
             r["bench"] = "models"
             _emit(r)
             rows.append(r)
+        if len(te_sub) < len(te):
+            # the large CNNs are scored on the subset: the baselines too, for like-for-like
+            # targets ('optimal' is then fitted on the subset itself)
+            for r in run_baselines(
+                ds.subset(tr),
+                ds.subset(te_sub),
+                random_state=args.seed,
+                upd_max_iter=args.upd_max_iter,
+            ):
+                r["bench"] = "models_test_subset"
+                _emit(r)
+                sub_rows.append(r)
     names = args.models or available_models()
-    sub_rows: list[dict] = []
     for name in names:
         if name == "compact":
             cfg_kw = {"epochs": args.epochs, "seed": args.seed}
@@ -152,14 +166,24 @@ def main(argv=None) -> int:
         rows += r
         sub_rows += s
 
-    # targets of the models issue
-    cls = [r for r in rows if r["task"] == "classification"]
-    reg = [r for r in rows if r["task"] == "regression"]
-    cnn_c = {r["model"]: r for r in cls if r["kind"] == "cnn"}
-    cnn_r = {r["model"]: r for r in reg if r["kind"] == "cnn"}
-    base_c = [r for r in cls if r["kind"] == "baseline"]
-    base_r = [r for r in reg if r["kind"] == "baseline"]
-    checks: dict = {"bench": "models_targets"}
+    # targets of the models issue. Every comparison is on the same test rows: the compact
+    # net against the baselines on the whole test part; every CNN (the compact net included)
+    # against the baselines on the subset the large ones were scored on.
+    def by_task(rs, task, kind):
+        return [r for r in rs if r["task"] == task and r["kind"] == kind]
+
+    test_rows = [r for r in rows if not r.get("test_subset")]
+    sub_all = (
+        sub_rows + [r for r in rows if r.get("test_subset")] if len(te_sub) < len(te) else rows
+    )
+    full_c, full_r = (
+        by_task(test_rows, "classification", "cnn"),
+        by_task(test_rows, "regression", "cnn"),
+    )
+    sub_cnn_c = {r["model"]: r for r in by_task(sub_all, "classification", "cnn")}
+    sub_cnn_r = {r["model"]: r for r in by_task(sub_all, "regression", "cnn")}
+    checks: dict = {"bench": "models_targets", "test_rows": len(te), "subset_rows": len(te_sub)}
+    cnn_c = {r["model"]: r for r in full_c}
     if "compact" in cnn_c:
         c = cnn_c["compact"]
         flops_r50 = count_flops(create_model("resnet50"))
@@ -168,38 +192,56 @@ def main(argv=None) -> int:
         checks["compact_flops_le_resnet50_over_20"] = c["flops"] * 20 <= flops_r50
         checks["compact_strips_per_s"] = c["strips_per_s"]
         checks["compact_ge_2000_strips_per_s"] = c["strips_per_s"] >= 2000
-        # the large models were scored on the test subset: compare the compact net there
-        c_sub = {r["task"]: r for r in sub_rows if r["model"] == "compact"}
-        if "resnet50" in cnn_c and "classification" in c_sub:
-            checks["compact_acc_ge_resnet50_on_subset"] = (
-                c_sub["classification"]["accuracy"] >= cnn_c["resnet50"]["accuracy"]
-            )
-        acc = {m: r["accuracy"] for m, r in cnn_c.items() if m != "compact"}
-        if "classification" in c_sub:
-            acc["compact"] = c_sub["classification"]["accuracy"]
+    acc = {m: r["accuracy"] for m, r in sub_cnn_c.items()}
+    if acc:
+        if "compact" in acc and "resnet50" in acc:
+            checks["compact_acc_ge_resnet50_on_subset"] = acc["compact"] >= acc["resnet50"]
         best = max(acc, key=acc.get)
-        checks["best_cnn_on_subset"] = best
-        checks["compact_within_0.5_points_of_best_cnn"] = (
-            100 * (acc[best] - acc.get("compact", -1)) <= 0.5
-        )
-    if base_c and cnn_c:
-        best_b = max(base_c, key=lambda r: r["accuracy"])
-        checks["best_baseline_accuracy"] = [best_b["model"], best_b["fit"], best_b["accuracy"]]
-        checks["cnns_beating_every_baseline_accuracy"] = sorted(
-            m for m, r in cnn_c.items() if r["accuracy"] > best_b["accuracy"]
-        )
-    if base_r and cnn_r:
-        best_b = min(base_r, key=lambda r: r["rmse_s"])
-        best_c = min(cnn_r.values(), key=lambda r: r["rmse_s"])
-        checks["best_baseline_rmse"] = [best_b["model"], best_b["fit"], best_b["rmse_s"]]
-        checks["cnns_beating_every_baseline_rmse"] = sorted(
-            m for m, r in cnn_r.items() if r["rmse_s"] < best_b["rmse_s"]
-        )
-        checks["best_baseline_rmse_over_best_cnn"] = best_b["rmse_s"] / best_c["rmse_s"]
+        checks["best_cnn_on_subset"] = [best, acc[best]]
+        if "compact" in acc:
+            checks["compact_within_0.5_points_of_best_cnn"] = (
+                100 * (acc[best] - acc["compact"]) <= 0.5
+            )
+    for where, base_rows, cnn_cls, cnn_reg in (
+        ("test", test_rows, {r["model"]: r for r in full_c}, {r["model"]: r for r in full_r}),
+        ("subset", sub_all, sub_cnn_c, sub_cnn_r),
+    ):
+        base_c = by_task(base_rows, "classification", "baseline")
+        base_r = by_task(base_rows, "regression", "baseline")
+        if base_c and cnn_cls:
+            best_b = max(base_c, key=lambda r: r["accuracy"])
+            checks[f"{where}_best_baseline_accuracy"] = [
+                best_b["model"],
+                best_b["fit"],
+                best_b["accuracy"],
+            ]
+            checks[f"{where}_cnn_accuracy"] = {m: r["accuracy"] for m, r in cnn_cls.items()}
+            checks[f"{where}_cnns_beating_every_baseline_accuracy"] = sorted(
+                m for m, r in cnn_cls.items() if r["accuracy"] > best_b["accuracy"]
+            )
+        if base_r and cnn_reg:
+            best_b = min(base_r, key=lambda r: r["rmse_s"])
+            best_c = min(cnn_reg.values(), key=lambda r: r["rmse_s"])
+            checks[f"{where}_best_baseline_rmse"] = [
+                best_b["model"],
+                best_b["fit"],
+                best_b["rmse_s"],
+            ]
+            checks[f"{where}_predict_the_mean_rmse"] = best_b["rmse_mean_s"]
+            checks[f"{where}_cnn_rmse"] = {m: r["rmse_s"] for m, r in cnn_reg.items()}
+            checks[f"{where}_cnns_beating_every_baseline_rmse"] = sorted(
+                m for m, r in cnn_reg.items() if r["rmse_s"] < best_b["rmse_s"]
+            )
+            checks[f"{where}_best_baseline_rmse_over_best_cnn"] = (
+                best_b["rmse_s"] / best_c["rmse_s"]
+            )
     checks["total_s"] = time.perf_counter() - t_all
     _emit(checks)
-    paths = write_report(rows, args.out, meta={**meta, "targets": checks})
+    paths = write_report(test_rows, args.out, meta={**meta, "targets": checks})
     _emit({"bench": "models_report", **{k: str(v) for k, v in paths.items()}})
+    if len(te_sub) < len(te):
+        paths = write_report(sub_all, f"{args.out}/subset", meta={**meta, "targets": checks})
+        _emit({"bench": "models_report_subset", **{k: str(v) for k, v in paths.items()}})
     return 0
 
 
