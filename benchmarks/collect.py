@@ -21,6 +21,7 @@ Run: .venv/bin/python -m benchmarks.collect [--world lunar-v0] [--trials 32] [--
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import math
 import os
@@ -111,12 +112,12 @@ def bench_full_plan(world: str, workers: int, params: TrialParams, out: str | No
     not extrapolated (64-trial shards, ``workers`` processes, process start-up included)."""
     terrain = get_terrain(world)
     specs = plan_world(world)
-    with tempfile.TemporaryDirectory() as tmp:
+    with contextlib.nullcontext(out) if out else tempfile.TemporaryDirectory() as folder:
         t0 = time.perf_counter()
         ts = collect_trials(
             TrialRunner(world, params),
             specs,
-            out or tmp,
+            folder,
             world_id=world,
             world_seed=terrain.spec.seed,
             workers=workers,
@@ -196,7 +197,7 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument(
         "--full-plan",
         action="store_true",
-        help="also time the world's whole plan with --workers (lunar-v0: ~20 min on 2 cores)",
+        help="also time the world's whole plan with --workers (lunar-v0: 21 min on 2 cores)",
     )
     parser.add_argument("--out", help="with --full-plan: keep the collection in this folder")
     args = parser.parse_args(argv)

@@ -176,16 +176,13 @@ def main(argv=None) -> int:
     sub_all = (
         sub_rows + [r for r in rows if r.get("test_subset")] if len(te_sub) < len(te) else rows
     )
-    full_c, full_r = (
-        by_task(test_rows, "classification", "cnn"),
-        by_task(test_rows, "regression", "cnn"),
-    )
+    test_cnn_c = {r["model"]: r for r in by_task(test_rows, "classification", "cnn")}
+    test_cnn_r = {r["model"]: r for r in by_task(test_rows, "regression", "cnn")}
     sub_cnn_c = {r["model"]: r for r in by_task(sub_all, "classification", "cnn")}
     sub_cnn_r = {r["model"]: r for r in by_task(sub_all, "regression", "cnn")}
     checks: dict = {"bench": "models_targets", "test_rows": len(te), "subset_rows": len(te_sub)}
-    cnn_c = {r["model"]: r for r in full_c}
-    if "compact" in cnn_c:
-        c = cnn_c["compact"]
+    if "compact" in test_cnn_c:
+        c = test_cnn_c["compact"]
         flops_r50 = count_flops(create_model("resnet50"))
         checks["compact_flops"] = c["flops"]
         checks["resnet50_flops"] = flops_r50
@@ -203,7 +200,7 @@ def main(argv=None) -> int:
                 100 * (acc[best] - acc["compact"]) <= 0.5
             )
     for where, base_rows, cnn_cls, cnn_reg in (
-        ("test", test_rows, {r["model"]: r for r in full_c}, {r["model"]: r for r in full_r}),
+        ("test", test_rows, test_cnn_c, test_cnn_r),
         ("subset", sub_all, sub_cnn_c, sub_cnn_r),
     ):
         base_c = by_task(base_rows, "classification", "baseline")
