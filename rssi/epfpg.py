@@ -7,9 +7,10 @@ solutions away in its first moves. The rest of the swarm and the PSO-GSA update 
 of :mod:`rssi.psogsa`. Because PSO-GSA keeps its global best, the trained network is never
 worse (in training fitness) than the best ELM seed.
 
-Defaults. The swarm settings (200 particles, ``G0 = 1``, ``alpha = 20``, ``c1 = c2 = 1``,
-inertia 0.9 -> 0.4, 10 ELM seeds with velocities damped by 0.1) are the authors' and the
-issue's. The network and the fitness differ from plain FPG's (20 logistic units, MSE):
+Defaults. The swarm settings (200 particles, ``G0 = 1``, ``c1 = c2 = 1``, inertia 0.9 -> 0.4,
+10 ELM seeds with velocities damped by 0.1) are the authors' and the issue's. The decay of
+the gravitational constant is slower than the authors' (``alpha = 2``, not 20; see below).
+The network and the fitness differ from plain FPG's (20 logistic units, MSE):
 classifiers minimise the softmax cross-entropy plus a weight decay ``l2 = 1`` (on
 scikit-learn's MLP ``alpha`` scale) of a 10-unit tanh network. These were chosen on
 training data only, by inner cross-validation within the outer training folds of the
@@ -26,6 +27,17 @@ UCI Wi-Fi benchmark (stratified 10-fold, seed 0):
   2000 iterations took 18-20 s on 1800 rows, so 3000 stay well under the 60 s budget;
   ``n_hidden = 10`` for time: 15 units (98.14 %) were within the inner CV's noise of 10
   at 1.5x the cost per iteration.
+- ``alpha = 2``: with the authors' ``alpha = 20``, ``G = G0 exp(-alpha t / T)`` falls
+  below 1 % of ``G0`` a quarter of the way through, the rest of the run is a gbest-only PSO,
+  and the swarm stalls: on the outer training folds 0-3 its final fitness was 0.0535-0.0571,
+  above that of a fully converged L-BFGS network of the same shape and objective
+  (scikit-learn's MLP, 0.0489 on fold 0). With ``alpha`` in {2, 3, 5} the search keeps its
+  gravitational exploration longer and reaches 0.0471-0.0492 (12-15 % lower on every fold
+  checked) at the same cost. The choice rests on that training-fitness criterion, the
+  search's own objective: the 3-fold inner CV on the training rows of outer folds 0-3 could
+  not separate the settings (alpha 2: 98.28 %, 3: 98.25 %, 5: 98.24 %, 10: 98.17 %, 20:
+  98.31 %; 0.1 point is 7 of its 7200 predictions). ``alpha = 2`` had the lowest fitness.
+  Plain FPG (:mod:`rssi.psogsa`) keeps the authors' 20.
 
 The ELM seeds are ridge-regularised (``elm_alpha = 1``), differ by their random hidden
 layers, and solve the least-squares problem of Eq. 4.14 on the one-hot targets whatever the
@@ -62,7 +74,7 @@ class _EPFPGBase(_PSOGSABase):
         n_particles: int = 200,
         max_iter: int = 3000,
         g0: float = 1.0,
-        alpha: float = 20.0,
+        alpha: float = 2.0,
         c1: float = 1.0,
         c2: float = 1.0,
         w_start: float = 0.9,
@@ -200,10 +212,10 @@ _EP_DOC = (
     Notes
     -----
     EP-FPG's defaults differ from :class:`~rssi.psogsa.PSOGSAClassifier`'s: a 10-unit tanh
-    network, ``max_iter=3000``, ``fitness="auto"`` (softmax cross-entropy for classifiers,
-    MSE for regressors), ``l2=1``, ``elm_alpha=1``; the module docstring says how they were
-    chosen. ``n_elm=0, n_hidden=20, activation="logistic", max_iter=500, fitness="mse",
-    l2=0`` is plain FPG.
+    network, ``max_iter=3000``, ``alpha=2``, ``fitness="auto"`` (softmax cross-entropy for
+    classifiers, MSE for regressors), ``l2=1``, ``elm_alpha=1``; the module docstring says
+    how they were chosen. ``n_elm=0, n_hidden=20, activation="logistic", max_iter=500,
+    alpha=20, fitness="mse", l2=0`` is plain FPG.
 """
 )
 

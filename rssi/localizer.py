@@ -715,6 +715,7 @@ def rssi_epfpg(
     n_elm: int = 10,
     elm_alpha: float = 1e-6,
     l2: float = 0.0,
+    alpha: float = 20.0,
     fill_dbm: float = -100.0,
     holdout_fraction: float = 0.2,
     random_state: int = 0,
@@ -728,9 +729,11 @@ def rssi_epfpg(
         "max_iter": max_iter,
         "n_elm": n_elm,
         "elm_alpha": elm_alpha,
-        # the localizer's fix model keeps the thesis' plain MSE fitness (EPFPGRegressor's
-        # default weight decay, chosen for the UCI classification benchmark, is not used)
+        # the localizer's fix model keeps the thesis' plain MSE fitness and the authors'
+        # gravity decay (EPFPGRegressor's default weight decay and alpha, chosen for the
+        # UCI classification benchmark, are not used)
         "l2": l2,
+        "alpha": alpha,
     }
     common = _common(
         survey,

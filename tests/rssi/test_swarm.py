@@ -228,7 +228,7 @@ def test_epfpg_first_fitness_in_float32_and_regression(ble_xy):
 def test_epfpg_without_elm_is_plain_fpg(wifi_data):
     X, y = wifi_data.X[::3], wifi_data.labels[::3]
     kw = {"n_hidden": 8, "n_particles": 20, "max_iter": 15, "random_state": 4}
-    fpg_fitness = {"activation": "logistic", "fitness": "mse", "l2": 0.0}
+    fpg_fitness = {"activation": "logistic", "fitness": "mse", "l2": 0.0, "alpha": 20.0}
     ep = EPFPGClassifier(n_elm=0, **fpg_fitness, **kw).fit(X, y)
     fpg = PSOGSAClassifier(**kw).fit(X, y)
     assert np.array_equal(ep.params_vector(), fpg.params_vector())
@@ -241,7 +241,8 @@ def test_epfpg_starts_far_ahead_of_fpg(wifi_data, fitness):
     X, y = wifi_data.X, wifi_data.labels
     kw = {"n_hidden": 10, "n_particles": 40, "max_iter": 40, "random_state": 2}
     if fitness == "fpg":
-        ep = EPFPGClassifier(activation="logistic", fitness="mse", l2=0.0, **kw).fit(X, y)
+        fpg_like = {"activation": "logistic", "fitness": "mse", "l2": 0.0, "alpha": 20.0}
+        ep = EPFPGClassifier(**fpg_like, **kw).fit(X, y)
         fpg = PSOGSAClassifier(**kw).fit(X, y)
     else:
         ep = EPFPGClassifier(**kw).fit(X, y)
@@ -278,3 +279,16 @@ def test_swarm_fitness_matches_a_per_network_loop(fitness, l2):
 def test_epfpg_rejects_a_non_bool_rescale(wifi_data):
     with pytest.raises(ConfigError, match="elm_rescale"):
         EPFPGClassifier(elm_rescale="yes", max_iter=2).fit(wifi_data.X, wifi_data.labels)
+
+
+def test_epfpg_default_gravity_decay_searches_deeper_than_the_authors(wifi_data):
+    # EP-FPG's alpha = 2 (module docstring of rssi.epfpg): the gravitational exploration
+    # lasts longer than with the authors' alpha = 20, and the same budget ends at a lower
+    # fitness, seed after seed
+    X, y = wifi_data.X, wifi_data.labels
+    kw = {"n_particles": 40, "max_iter": 300}
+    assert EPFPGClassifier().alpha == 2.0
+    for seed in range(3):
+        slow = EPFPGClassifier(random_state=seed, **kw).fit(X, y).loss_curve_[-1]
+        fast = EPFPGClassifier(alpha=20.0, random_state=seed, **kw).fit(X, y).loss_curve_[-1]
+        assert slow < 0.95 * fast, (seed, slow, fast)
