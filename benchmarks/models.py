@@ -57,8 +57,13 @@ def _cnn_rows(name, ds, tr, te, cfg_kw, device, timing_batch, subset=None):
             sub_rows.append({"bench": "models_test_subset", **sub})
             _emit(sub_rows[-1])
         if speed is None:
-            speed = time_inference(
-                res.model, batch_size=timing_batch, min_time_s=1.0, repeats=2, device=device
+            speed = time_inference(  # as evaluate scores: each strip and its mirror image
+                res.model,
+                batch_size=timing_batch,
+                min_time_s=1.0,
+                repeats=2,
+                device=device,
+                mirror_average=True,
             )
         row.update(speed)
         row["training"] = res.summary()

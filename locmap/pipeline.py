@@ -712,6 +712,9 @@ def _stage_model(
         "strips": strips_dir.name,
         "train": _cfg_dict(cfg),
         "split": _split_inputs(res.config),
+        # test strips are scored averaged with their mirror images (traversability.train.
+        # predict); part of the key, so that rows cached before that change are not reused
+        "scoring": {"mirror_average": True},
     }
 
     def compute(folder: Path):
@@ -721,7 +724,7 @@ def _stage_model(
         ds = read_strip_dataset(strips_dir / "strips.h5")
         train_idx, test_idx = _split(ds, res.config)
         result = train_model(ds, cfg, folder, train_idx=train_idx, progress=False)
-        row = evaluate(result.model, ds, test_idx)
+        row = evaluate(result.model, ds, test_idx, mirror_average=True)
         row["model"] = label
         row["training"] = result.summary()
         return _jsonable(row)

@@ -103,6 +103,12 @@ def configure_train(parser: argparse.ArgumentParser):
     parser.add_argument("--device", default="cpu", help="cpu or cuda[:N]")
     parser.add_argument("--threads", type=int, help="torch CPU threads (default: torch's)")
     parser.add_argument("--resume", action="store_true", help="continue from --out/last.pt")
+    parser.add_argument(
+        "--no-mirror-average",
+        dest="mirror_average",
+        action="store_false",
+        help="score each test strip alone, not averaged with its left-right mirror image",
+    )
     parser.add_argument("--json", action="store_true", help="print the result row as JSON")
     return _cmd_train
 
@@ -135,8 +141,13 @@ def _cmd_train(args: argparse.Namespace) -> int:
     ds = _load_dataset(args.dataset)
     train_idx, test_idx = _split(ds, args)
     result = train_model(ds, cfg, args.out, train_idx=train_idx, resume=args.resume)
-    row = evaluate(result.model, ds, test_idx, device=args.device)
-    row.update(time_inference(result.model, min_time_s=1.0, repeats=2, device=args.device))
+    mirror = args.mirror_average
+    row = evaluate(result.model, ds, test_idx, device=args.device, mirror_average=mirror)
+    row.update(
+        time_inference(
+            result.model, min_time_s=1.0, repeats=2, device=args.device, mirror_average=mirror
+        )
+    )
     row["training"] = result.summary()
     write_report([row], args.out, meta=_meta(ds, args, train_idx, test_idx))
     _time_histogram(ds, args.out)

@@ -112,6 +112,7 @@ def time_inference(
     repeats: int = 3,
     device: str = "cpu",
     optimize: bool = True,
+    mirror_average: bool = False,
 ) -> dict:
     """Inference rate of a torch model on random strips (eval mode, ``torch.inference_mode``).
 
@@ -126,10 +127,14 @@ def time_inference(
     optimize : bool
         Time :func:`traversability.models.optimize_for_inference`'s copy (Conv-BN fused,
         channels-last) rather than the plain eval-mode net.
+    mirror_average : bool
+        Time what :func:`traversability.train.predict` does with ``mirror_average``: each
+        strip and its mirror image, two forward passes per strip.
 
     Returns
     -------
-    dict: ``strips_per_s``, ``ms_per_strip``, ``batch_size``, ``threads``, ``optimized``.
+    dict: ``strips_per_s``, ``ms_per_strip``, ``batch_size``, ``threads``, ``optimized``,
+    ``mirror_average``.
     """
     import torch
 
@@ -140,19 +145,25 @@ def time_inference(
     x = torch.randn(batch_size, getattr(net, "in_chans", 1), 170, 80, device=device)
     if optimize:
         x = x.contiguous(memory_format=torch.channels_last)
+    xm = x.flip(-1).contiguous(memory_format=torch.channels_last) if optimize else x.flip(-1)
     best = 0.0
+
+    def run():
+        model(x)
+        if mirror_average:
+            model(xm)
 
     def sync():
         if device.startswith("cuda"):
             torch.cuda.synchronize()
 
     with torch.inference_mode():
-        model(x)  # warm-up (allocations, kernel selection)
+        run()  # warm-up (allocations, kernel selection)
         sync()
         for _ in range(max(1, repeats)):
             n, t0 = 0, time.perf_counter()
             while True:
-                model(x)
+                run()
                 sync()
                 n += batch_size
                 dt = time.perf_counter() - t0
@@ -165,6 +176,7 @@ def time_inference(
         "batch_size": batch_size,
         "threads": torch.get_num_threads(),
         "optimized": bool(optimize),
+        "mirror_average": bool(mirror_average),
     }
 
 

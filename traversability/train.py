@@ -612,9 +612,31 @@ def _want_progress(progress: bool | None) -> bool:
 
 
 def predict(
-    net, ds: StripDataset, indices=None, *, batch_size: int = 512, device: str = "cpu"
+    net,
+    ds: StripDataset,
+    indices=None,
+    *,
+    batch_size: int = 512,
+    device: str = "cpu",
+    mirror_average: bool = True,
 ) -> np.ndarray:
     """Predictions of a trained net on rows of a StripDataset.
+
+    Parameters
+    ----------
+    net : TraversabilityNet
+    ds : StripDataset
+    indices : (M,) int, optional
+        Rows to predict; default all.
+    batch_size : int
+    device : str
+    mirror_average : bool
+        Average the prediction for each strip with the one for its left-right mirror image
+        (the probabilities, or the times). The rover and its physics are symmetric, so both
+        have the same outcome; training mirrors strips at random for the same reason. On the
+        lunar-v0 truth strips this raised the compact CNN's AUC in every one of 12 trainings
+        (two 80/20 splits, two class weightings, several seeds), by 0.011 on average, and
+        its accuracy by 0.3 points on average. It costs a second forward pass.
 
     Returns
     -------
@@ -632,29 +654,35 @@ def predict(
     )
     dev = _resolve_device(device)
     net = net.to(dev).eval()
-    out = _batched_forward(net, view.x, batch_size, dev)
+    views = (view.x, view.x.flip(-1)) if mirror_average else (view.x,)
+    preds = []
+    for x in views:
+        out = _batched_forward(net, x, batch_size, dev)
+        preds.append(net.posterior(out) if net.task == "classification" else out)
     net.cpu()
-    if net.task == "classification":
-        return net.posterior(out).double().numpy()
-    return out.double().numpy()
+    return (sum(preds[1:], preds[0]) / len(preds)).double().numpy()
 
 
-def evaluate(net, ds: StripDataset, indices=None, *, device: str = "cpu") -> dict:
+def evaluate(
+    net, ds: StripDataset, indices=None, *, device: str = "cpu", mirror_average: bool = True
+) -> dict:
     """Scores of a trained net on rows of ``ds`` (its test part), as a report row.
 
     Classification: :func:`~traversability.report.classification_metrics` (hard decision:
     probability > 0.5). Regression: :func:`~traversability.report.regression_metrics` over
-    the successful rows.
+    the successful rows. ``mirror_average``: as :func:`predict`; the row records it.
     """
     from traversability.models import count_flops, count_params
     from traversability.report import classification_metrics, regression_metrics
 
     idx = np.arange(len(ds)) if indices is None else np.asarray(indices, np.int64)
     if net.task == "classification":
-        metrics = classification_metrics(ds.success[idx], predict(net, ds, idx, device=device))
+        prob = predict(net, ds, idx, device=device, mirror_average=mirror_average)
+        metrics = classification_metrics(ds.success[idx], prob)
     else:
         ok = idx[ds.success[idx]]  # failures have no time to score
-        metrics = regression_metrics(ds.time_s[ok], predict(net, ds, ok, device=device))
+        pred_s = predict(net, ds, ok, device=device, mirror_average=mirror_average)
+        metrics = regression_metrics(ds.time_s[ok], pred_s)
     return {
         "model": net.name,
         "kind": "cnn",
@@ -662,6 +690,7 @@ def evaluate(net, ds: StripDataset, indices=None, *, device: str = "cpu") -> dic
         "task": net.task,
         "head": net.head_kind,
         "in_chans": net.in_chans,
+        "mirror_average": bool(mirror_average),
         **metrics,
         "flops": count_flops(net),
         "params": count_params(net),

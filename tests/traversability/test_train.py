@@ -161,3 +161,22 @@ def test_time_budget_and_config_errors(tmp_path):
     if not torch.cuda.is_available():
         with pytest.raises(NotAvailableError, match="CUDA"):
             train_model(ds, _cfg(device="cuda"), train_idx=tr)
+
+
+def test_mirror_average_is_the_mean_over_a_strip_and_its_mirror():
+    from dataclasses import replace
+
+    ds, tr, te = _data()
+    for task in ("classification", "regression"):
+        cfg = _cfg(task=task, epochs=2, lr=3e-3)
+        net = train_model(ds, cfg, train_idx=tr, progress=False).model
+        mirrored = replace(ds, strips=np.ascontiguousarray(ds.strips[:, :, ::-1]))
+        plain = predict(net, ds, te, mirror_average=False)
+        flipped = predict(net, mirrored, te, mirror_average=False)
+        both = predict(net, ds, te)  # the default averages
+        assert np.abs(plain - flipped).max() > 1e-4  # the net itself is not symmetric
+        np.testing.assert_allclose(both, 0.5 * (plain + flipped), rtol=1e-5, atol=1e-6)
+        # a strip and its mirror image get the same averaged prediction
+        np.testing.assert_allclose(predict(net, mirrored, te), both, rtol=1e-5, atol=1e-6)
+        row = evaluate(net, ds, te, mirror_average=False)
+        assert row["mirror_average"] is False and evaluate(net, ds, te)["mirror_average"]
