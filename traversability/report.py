@@ -145,7 +145,9 @@ def time_inference(
     x = torch.randn(batch_size, getattr(net, "in_chans", 1), 170, 80, device=device)
     if optimize:
         x = x.contiguous(memory_format=torch.channels_last)
-    xm = x.flip(-1).contiguous(memory_format=torch.channels_last) if optimize else x.flip(-1)
+    xm = None  # the mirror images, made only when timed
+    if mirror_average:
+        xm = x.flip(-1).contiguous(memory_format=torch.channels_last) if optimize else x.flip(-1)
     best = 0.0
 
     def run():
