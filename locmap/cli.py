@@ -29,6 +29,10 @@ _PROVIDED = {
         "traversability trial collection (traversability.collect)",
     ),
     "strips": ("traversability.data_cli", "traversability strips (traversability.strips)"),
+    "repeat": (
+        "traversability.data_cli",
+        "trial repeatability (traversability.repeatability)",
+    ),
     "train": ("traversability.cli", "the traversability models (traversability.train)"),
     "baselines": ("traversability.cli", "the traversability baselines (traversability.baselines)"),
     "study": ("locmap.study_cli", "the study pipeline (locmap.pipeline)"),

@@ -1,4 +1,5 @@
-"""CLI provider of ``locmap collect`` (physics trials) and ``locmap strips`` (strip datasets).
+"""CLI provider of ``locmap collect`` (physics trials), ``locmap strips`` (strip datasets) and
+``locmap repeat`` (how repeatable the trial labels are).
 
 Cheap to import: pybullet, h5py and scipy load inside the handlers.
 """
@@ -12,7 +13,7 @@ from pathlib import Path
 
 from locmap.errors import DatasetFormatError, InputError
 
-__all__ = ["configure_collect", "configure_strips"]
+__all__ = ["configure_collect", "configure_repeat", "configure_strips"]
 
 
 def configure_collect(parser: argparse.ArgumentParser):
@@ -162,5 +163,116 @@ def _cmd_strips(args: argparse.Namespace) -> int:
         f"{100.0 * s['positive_rate']:.1f} % traversable, "
         f"{100.0 * s['unknown_fraction']:.2f} % unknown cells",
         file=sys.stdout,
+    )
+    return 0
+
+
+def configure_repeat(parser: argparse.ArgumentParser):
+    """re-run trials from imperceptibly moved starts: label noise and accuracy ceiling"""
+    parser.description = (
+        "Run trials of a collection again, --repeats times, each from a start moved by at "
+        "most --xy-m along x and y and --yaw-deg in heading (less than a 5 cm map can tell "
+        "apart), and report how often the outcome stays the same: the pairwise agreement, "
+        "bounds on the best accuracy any strip-based classifier can reach, how often each "
+        "failure type reproduces and the time noise under any regressor's RMSE "
+        "(traversability.repeatability). With --dataset, the trials of its stratified test "
+        "part (what 'locmap study' and benchmarks.models score). Each repeat is a resumable "
+        "collection in OUT/repeat-K/; the report goes to OUT/repeatability.json. Example: "
+        "locmap repeat --trials trials/ --dataset strips.h5 --out repeats/ --workers 2"
+    )
+    parser.add_argument("--trials", required=True, help="collection directory or TrialSet .h5")
+    parser.add_argument("--out", required=True, help="folder for the repeats and the report")
+    parser.add_argument("--dataset", help="StripDataset: repeat only the trials of its test part")
+    parser.add_argument(
+        "--test-fraction", type=float, default=0.2, help="of the --dataset split (0.2)"
+    )
+    parser.add_argument("--split-seed", type=int, default=0, help="of the --dataset split (0)")
+    parser.add_argument("--max-trials", type=int, help="a seeded random sample of the trials")
+    parser.add_argument("--seed", type=int, default=0, help="of the --max-trials sample (0)")
+    parser.add_argument("--repeats", type=int, default=2, help="runs per trial (2)")
+    parser.add_argument("--xy-m", type=float, default=0.025, help="largest x, y offset, m (0.025)")
+    parser.add_argument("--yaw-deg", type=float, default=0.3, help="largest heading offset (0.3)")
+    parser.add_argument("--workers", type=int, default=1, help="local processes (1)")
+    parser.add_argument("--scheduler", help="Dask scheduler address (host:port) or 'local-cluster'")
+    parser.add_argument(
+        "--progress",
+        action=argparse.BooleanOptionalAction,
+        default=None,
+        help="progress bar on stderr (default: when stderr is a terminal)",
+    )
+    return _cmd_repeat
+
+
+def _repeat_selection(trials, args: argparse.Namespace):
+    """Row indices of ``trials`` to repeat (the --dataset test part, a --max-trials sample)."""
+    import numpy as np
+
+    idx = np.arange(len(trials))
+    if args.dataset:
+        from traversability.dataset import read_strip_dataset, stratified_split
+
+        ds = read_strip_dataset(args.dataset)
+        _, te = stratified_split(ds, args.test_fraction, seed=args.split_seed)
+        wanted = ds.trial_id[te]
+        unknown = np.setdiff1d(wanted, trials.trial_id)
+        if unknown.size:
+            raise DatasetFormatError(
+                f"{unknown.size} test trial ids are not in --trials (first {int(unknown[0])}): "
+                "a dataset of another collection?",
+                path=args.dataset,
+            )
+        idx = np.flatnonzero(np.isin(trials.trial_id, wanted))
+    if args.max_trials is not None and args.max_trials < len(idx):
+        rng = np.random.default_rng(args.seed)
+        idx = np.sort(rng.choice(idx, size=args.max_trials, replace=False))
+    return idx
+
+
+def _cmd_repeat(args: argparse.Namespace) -> int:
+    import json
+    import time
+
+    from traversability.repeatability import repeat_trials, repeatability_of
+    from traversability.report import jsonable
+    from traversability.trialset import read_trialset
+
+    for name in ("repeats", "workers", "max_trials"):
+        v = getattr(args, name)
+        if v is not None and v < 1:
+            raise InputError(f"--{name.replace('_', '-')}: must be >= 1, got {v}")
+    t0 = time.perf_counter()
+    trials = read_trialset(_trials_path(args.trials))
+    original = trials.subset(_repeat_selection(trials, args))
+    out = Path(args.out)
+    repeats = repeat_trials(
+        original,
+        out,
+        repeats=args.repeats,
+        xy_m=args.xy_m,
+        yaw_deg=args.yaw_deg,
+        workers=args.workers,
+        scheduler=args.scheduler,
+        progress=args.progress,
+    )
+    report = {
+        "world": original.world_id,
+        "trials": str(args.trials),
+        "dataset": args.dataset,
+        "xy_m": args.xy_m,
+        "yaw_deg": args.yaw_deg,
+        **repeatability_of(original, repeats),
+        "seconds": time.perf_counter() - t0,
+    }
+    (out / "repeatability.json").write_text(json.dumps(jsonable(report), indent=2) + "\n")
+    r = report
+    print(
+        f"{r['n_trials']} trials x {r['n_outcomes']} outcomes ({original.world_id}, jitter "
+        f"{args.xy_m} m / {args.yaw_deg} deg): pairwise agreement "
+        f"{100 * r['pairwise_agreement']:.2f} %, best strip-based accuracy between "
+        f"{100 * r['bayes_accuracy_lower']:.1f} and {100 * r['bayes_accuracy_upper']:.1f} % "
+        f"(always traversable {100 * r['always_positive_accuracy']:.1f} %); failures "
+        f"reproduced {100 * r['failure_reproduced']:.0f} %, successes "
+        f"{100 * r['success_reproduced']:.1f} %; time noise {r['time_noise_rmse_s']:.3f} s; "
+        f"{r['seconds']:.0f} s -> {out / 'repeatability.json'}"
     )
     return 0

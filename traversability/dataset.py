@@ -37,6 +37,15 @@ import numpy as np
 
 from locmap._io import atomic_path
 from locmap.errors import ConfigError, DatasetFormatError, InputError
+from traversability.strips import (
+    BACK_MARGIN_M,
+    DRIVE_DISTANCE_M,
+    FRONT_MARGIN_M,
+    ROBOT_LENGTH_M,
+    ROBOT_WIDTH_M,
+    STRIP_RESOLUTION,
+    STRIP_SHAPE,
+)
 
 __all__ = [
     "BACK_MARGIN_M",
@@ -66,18 +75,16 @@ __all__ = [
 FORMAT_VERSION = 1
 _KIND = "locmap.StripDataset"
 
+# The strip geometry (thesis section 5.4) has one definition, in traversability.strips:
+# STRIP_SHAPE (rows, columns: 8.5 m along the driving direction, 4.0 m across), the free
+# space behind the rover's back edge at the start, the straight driving distance and the
+# margin ahead at the end. The dataset re-exports it under its own names.
 #: Cell size of a strip in metres.
-RESOLUTION = 0.05
-#: (rows, columns) of a strip: 8.5 m along the driving direction, 4.0 m across.
-STRIP_SHAPE = (170, 80)
-#: Strip geometry (thesis section 5.4): free space behind the rover's back edge at the start.
-BACK_MARGIN_M = 1.0
-#: Rover length (NASA SRC scout), straight driving distance and margin ahead at the end.
-ROVER_LENGTH_M = 2.286
-DRIVE_DISTANCE_M = 4.614
-FRONT_MARGIN_M = 0.6
-#: Rover width and track (wheel centre to wheel centre).
-ROVER_WIDTH_M = 2.2098
+RESOLUTION = STRIP_RESOLUTION
+#: Rover length and width (NASA SRC scout).
+ROVER_LENGTH_M = ROBOT_LENGTH_M
+ROVER_WIDTH_M = ROBOT_WIDTH_M
+#: Rover track (wheel centre to wheel centre).
 TRACK_WIDTH_M = 1.87325
 
 #: Trial outcomes; ``fail_type`` stores the index into this tuple.

@@ -39,6 +39,7 @@ __all__ = [
     "N_HEADINGS",
     "TrialSpec",
     "headings_for_world",
+    "jitter_specs",
     "plan_grid",
     "plan_trials",
     "specs_to_arrays",
@@ -274,3 +275,64 @@ def specs_to_arrays(specs: Sequence[TrialSpec]) -> dict[str, np.ndarray]:
         "heading_index": np.fromiter((s.heading_index for s in specs), np.int64, n),
         "pose": np.array([(s.x, s.y, s.yaw) for s in specs], np.float64).reshape(n, 3),
     }
+
+
+def jitter_specs(
+    specs: Sequence[TrialSpec],
+    *,
+    xy_m: float,
+    yaw_deg: float,
+    seed: int,
+) -> list[TrialSpec]:
+    """The same trials from starts moved by less than a map can tell apart.
+
+    Each start moves by independent uniform offsets in ``[-xy_m, xy_m]`` along x and y and
+    ``[-yaw_deg, yaw_deg]`` in heading; ids, cells and heading indices are kept. The
+    offsets of a trial are drawn from ``trial_seed(seed, trial_id)``, so they depend only on
+    the seed and the trial, not on which other trials are jittered. Re-running a plan
+    jittered with a few seeds measures how repeatable each trial's outcome is: the label
+    noise that no strip-based model can predict (``benchmarks/repeatability.py``).
+
+    Parameters
+    ----------
+    specs : sequence of TrialSpec
+    xy_m : float
+        Largest position offset per axis, metres (>= 0; half a 5 cm map cell: 0.025).
+    yaw_deg : float
+        Largest heading offset, degrees (>= 0).
+    seed : int
+        >= 0; one seed per repeat.
+
+    Returns
+    -------
+    list of TrialSpec
+        In the order of ``specs``.
+
+    Raises
+    ------
+    InputError
+        For a negative or non-finite offset, a bad seed or an item that is not a TrialSpec.
+    """
+    limits = {}
+    for name, value in (("xy_m", xy_m), ("yaw_deg", yaw_deg)):
+        ok = isinstance(value, numbers.Real) and not isinstance(value, bool)
+        if not ok or not math.isfinite(value) or value < 0:
+            raise InputError(f"{name}: expected a finite number >= 0, got {value!r}")
+        limits[name] = float(value)
+    yaw_rad = math.radians(limits["yaw_deg"])
+    out = []
+    for i, spec in enumerate(specs):
+        if not isinstance(spec, TrialSpec):
+            raise InputError(f"specs[{i}]: expected a TrialSpec, got {type(spec).__name__}")
+        dx, dy, dyaw = np.random.default_rng(trial_seed(seed, spec.trial_id)).uniform(-1, 1, 3)
+        out.append(
+            TrialSpec(
+                trial_id=spec.trial_id,
+                cell=spec.cell,
+                heading_index=spec.heading_index,
+                x=spec.x + limits["xy_m"] * float(dx),
+                y=spec.y + limits["xy_m"] * float(dy),
+                yaw=float(wrap_angle(spec.yaw + yaw_rad * float(dyaw))),
+            )
+        )
+    return out

@@ -68,6 +68,7 @@ import numpy as np
 from locmap._io import atomic_path, atomic_write_text
 from locmap.config import to_dict
 from locmap.errors import ConfigError, DatasetFormatError, InputError
+from traversability.dataset import FAIL_TYPES
 from traversability.plan import TrialSpec
 
 __all__ = [
@@ -92,8 +93,8 @@ FORMAT_VERSION = 1
 _KIND = "locmap.TrialSet"
 _MANIFEST_KIND = "locmap.TrialCollection"
 
-#: Trial outcomes; files store the index into this tuple.
-FAIL_TYPES = ("none", "timeout", "overturn", "heading", "left", "right", "back", "settle_failed")
+# FAIL_TYPES (trial outcomes; files store the index into this tuple) is the StripDataset's,
+# so that a strip's fail_type code means the same in both files.
 _FAIL_CODE = {name: i for i, name in enumerate(FAIL_TYPES)}
 #: Columns of a trial's odometry trace.
 ODOMETRY_COLUMNS = ("t", "x", "y", "yaw")

@@ -155,3 +155,54 @@ def test_cli_errors_are_one_line(tmp_path, capsys):
         capsys, ["collect", "--world", "tiny-v0", "--out", str(tmp_path / "y"), "--workers", "0"]
     )
     assert "--workers" in err
+
+
+def test_repeat_without_jitter_reproduces_every_trial(tmp_path, uninterrupted, capsys):
+    out = tmp_path / "rep"
+    argv = ["repeat", "--trials", str(uninterrupted), "--out", str(out), "--repeats", "1"]
+    assert main([*argv, "--xy-m", "0", "--yaw-deg", "0", "--no-progress"]) == 0
+    line = capsys.readouterr().out.strip().splitlines()[-1]
+    assert f"{N_TRIALS} trials x 2 outcomes" in line and "pairwise agreement 100.00 %" in line
+    report = json.loads((out / "repeatability.json").read_text())
+    assert report["pairwise_agreement"] == 1.0 and report["time_noise_rmse_s"] == 0.0
+    a, b = read_trialset(uninterrupted / MERGED_NAME), read_trialset(out / "repeat-1" / MERGED_NAME)
+    assert np.array_equal(a.trial_id, b.trial_id) and np.array_equal(a.success, b.success)
+    assert np.array_equal(a.time_s, b.time_s) and np.array_equal(a.start_pose, b.start_pose)
+    assert b.config["jitter"] == {"xy_m": 0.0, "yaw_deg": 0.0, "seed": 1}
+
+
+def test_repeat_jitters_the_starts_and_resumes(tmp_path, uninterrupted, capsys):
+    out = tmp_path / "rep"
+    argv = ["repeat", "--trials", str(uninterrupted), "--out", str(out), "--max-trials", "3"]
+    argv += ["--repeats", "2", "--xy-m", "0.02", "--yaw-deg", "1", "--no-progress"]
+    assert main(argv) == 0
+    first = json.loads((out / "repeatability.json").read_text())
+    assert first["n_trials"] == 3 and first["n_outcomes"] == 3
+    orig = read_trialset(uninterrupted / MERGED_NAME)
+    for k in (1, 2):
+        rep = read_trialset(out / f"repeat-{k}" / MERGED_NAME)
+        assert rep.config["jitter"]["seed"] == k and len(rep) == 3
+        assert set(rep.trial_id) <= set(orig.trial_id)
+        start = orig.start_pose[np.isin(orig.trial_id, rep.trial_id)]
+        assert not np.array_equal(rep.start_pose, start)  # the moved starts settled elsewhere
+    # a second run reads the finished repeats back: same report
+    assert main(argv) == 0
+    again = json.loads((out / "repeatability.json").read_text())
+    assert {k: v for k, v in again.items() if k != "seconds"} == {
+        k: v for k, v in first.items() if k != "seconds"
+    }
+    capsys.readouterr()
+    err = _one_line_error(capsys, [*argv[:5], "--repeats", "0"])
+    assert "--repeats" in err
+
+
+def test_repeat_refuses_a_dataset_of_another_collection(tmp_path, uninterrupted, capsys):
+    from traversability.synthetic import make_synthetic_strips
+
+    ds = make_synthetic_strips(40, seed=0)
+    ds.trial_id[:] = np.arange(10_000, 10_040)
+    ds.save(tmp_path / "other.h5")
+    argv = ["repeat", "--trials", str(uninterrupted), "--out", str(tmp_path / "rep")]
+    err = _one_line_error(capsys, [*argv, "--dataset", str(tmp_path / "other.h5")])
+    assert "other.h5" in err and "not in --trials" in err
+    assert not (tmp_path / "rep").exists()

@@ -223,7 +223,8 @@ def test_package_reexports_every_public_name():
 
     import traversability
 
-    for mod in ("dataset", "synthetic", "baselines", "models", "train", "report"):
+    mods = ("dataset", "synthetic", "baselines", "models", "train", "report", "plan")
+    for mod in (*mods, "strips", "trialset", "collect", "repeatability"):
         names = importlib.import_module(f"traversability.{mod}").__all__
         missing = sorted(set(names) - set(traversability.__all__))
         assert not missing, f"{mod}: {missing}"

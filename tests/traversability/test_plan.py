@@ -13,6 +13,7 @@ from locmap.parallel import spawn_seeds
 from traversability.plan import (
     TrialSpec,
     headings_for_world,
+    jitter_specs,
     plan_grid,
     plan_trials,
     specs_to_arrays,
@@ -147,3 +148,48 @@ def test_bad_plan_inputs(kwargs):
     bounds = kwargs.pop("bounds")
     with pytest.raises(InputError):
         plan_trials(bounds, **kwargs)
+
+
+def test_jitter_specs_moves_starts_within_the_limits_and_keeps_ids(lunar_plan):
+    specs = lunar_plan[:200]
+    moved = jitter_specs(specs, xy_m=0.025, yaw_deg=0.3, seed=1)
+    assert [(s.trial_id, s.cell, s.heading_index) for s in moved] == [
+        (s.trial_id, s.cell, s.heading_index) for s in specs
+    ]
+    d = specs_to_arrays(moved)["pose"] - specs_to_arrays(specs)["pose"]
+    d[:, 2] = (d[:, 2] + math.pi) % (2 * math.pi) - math.pi
+    assert np.abs(d[:, :2]).max() <= 0.025
+    assert np.abs(d[:, 2]).max() <= math.radians(0.3) + 1e-12
+    # uniform offsets: they fill the box (max near the limit, mean near zero)
+    assert np.abs(d[:, :2]).max() > 0.024
+    assert abs(d[:, 0].mean()) < 0.003
+    # zero limits give the plan back exactly
+    assert jitter_specs(specs, xy_m=0.0, yaw_deg=0.0, seed=1) == list(specs)
+
+
+def test_jitter_specs_is_seeded_per_trial(lunar_plan):
+    specs = lunar_plan[:50]
+    a = jitter_specs(specs, xy_m=0.025, yaw_deg=0.3, seed=1)
+    assert a == jitter_specs(specs, xy_m=0.025, yaw_deg=0.3, seed=1)
+    assert a != jitter_specs(specs, xy_m=0.025, yaw_deg=0.3, seed=2)
+    # a trial's offset does not depend on which other trials are jittered
+    assert jitter_specs(specs[10:20], xy_m=0.025, yaw_deg=0.3, seed=1) == a[10:20]
+
+
+@pytest.mark.parametrize(
+    "kwargs",
+    [
+        {"xy_m": -0.01, "yaw_deg": 0.3, "seed": 1},
+        {"xy_m": math.nan, "yaw_deg": 0.3, "seed": 1},
+        {"xy_m": 0.01, "yaw_deg": "1", "seed": 1},
+        {"xy_m": 0.01, "yaw_deg": 0.3, "seed": -1},
+    ],
+)
+def test_jitter_specs_bad_inputs(lunar_plan, kwargs):
+    with pytest.raises(InputError):
+        jitter_specs(lunar_plan[:3], **kwargs)
+
+
+def test_jitter_specs_refuses_what_is_not_a_spec(lunar_plan):
+    with pytest.raises(InputError, match=r"specs\[1\]"):
+        jitter_specs([lunar_plan[0], (0.0, 0.0, 0.0)], xy_m=0.01, yaw_deg=0.1, seed=0)

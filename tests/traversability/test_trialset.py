@@ -132,9 +132,9 @@ def reference(tmp_path_factory):
 # ----------------------------------------------------------------------------------------
 
 
-def test_fail_types_agree_with_the_strip_dataset():
+def test_fail_types_are_the_strip_datasets():
     dataset = pytest.importorskip("traversability.dataset")
-    assert tuple(dataset.FAIL_TYPES) == FAIL_TYPES
+    assert dataset.FAIL_TYPES is FAIL_TYPES  # one definition: codes mean the same in both files
 
 
 def test_trial_result_checks_its_outcome():
