@@ -706,11 +706,14 @@ def _stage_model(
     cache: StageCache, strips_dir: Path, train_cfg, seed: int, res: _Resolved, label: str
 ) -> Path:
     from locmap.config import replace
+    from traversability.models import model_build_kwargs
 
     cfg = replace(train_cfg, seed=seed)
     inputs = {
         "strips": strips_dir.name,
         "train": _cfg_dict(cfg),
+        # the backbone's resolved parameters: a changed default is a different model
+        "architecture": _jsonable(model_build_kwargs(cfg.model, **cfg.model_kwargs)),
         "split": _split_inputs(res.config),
         # test strips are scored averaged with their mirror images (traversability.train.
         # predict); part of the key, so that rows cached before that change are not reused

@@ -118,6 +118,7 @@ _LAZY = {
         "count_params",
         "create_model",
         "load_weights",
+        "model_build_kwargs",
         "optimize_for_inference",
         "register_model",
     ],

@@ -76,6 +76,16 @@ def _time_histogram(ds, out) -> None:
     plot_time_histogram(ds, Path(out) / "time_hist.png")
 
 
+def _json_object(text: str) -> dict:
+    try:
+        value = json.loads(text)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(f"not JSON ({exc})") from None
+    if not isinstance(value, dict):
+        raise argparse.ArgumentTypeError(f"expected a JSON object, got {text!r}")
+    return value
+
+
 def configure_train(parser: argparse.ArgumentParser):
     """train a traversability CNN (classification or time regression) on a StripDataset"""
     parser.description = (
@@ -91,6 +101,13 @@ def configure_train(parser: argparse.ArgumentParser):
         choices=("classification", "regression", "classify", "regress"),
     )
     parser.add_argument("--head", help="thesis, linear (modern) or mlp (default: the model's)")
+    parser.add_argument(
+        "--model-kwargs",
+        type=_json_object,
+        default={},
+        help="backbone parameters as a JSON object, e.g. "
+        '\'{"widths": [32, 64, 128], "depths": [1, 2, 2]}\' (the wider compact net)',
+    )
     parser.add_argument("--epochs", type=int, default=30)
     parser.add_argument("--batch-size", type=int, default=64)
     parser.add_argument("--lr", type=float, default=3e-4)
@@ -136,6 +153,7 @@ def _cmd_train(args: argparse.Namespace) -> int:
         max_time_s=args.max_time,
         max_train_samples=args.max_train_samples,
         weights=args.weights,
+        model_kwargs=args.model_kwargs,
     )
     cfg.validate()  # fail on bad parameters before reading a large dataset
     ds = _load_dataset(args.dataset)

@@ -38,6 +38,11 @@ after a 4 x 4 stride-4 "patchify" stem (170 x 80 -> 42 x 20 -> 21 x 10 -> 11 x 5
 (max and mean over rows), keeping the 5 lateral positions of 0.8 m each: the head sees which
 lateral band holds an obstacle. 0.18 M parameters and 21 MFLOPs per strip, against 2.37
 GFLOPs (26.6 M parameters with the thesis head) of ResNet-50 at this input size, i.e. 1/113.
+A wider variant, ``widths=(32, 64, 128), depths=(1, 2, 2)`` (0.45 M parameters, 64 MFLOPs,
+1/37), scored higher on the lunar-v0 truth strips: +0.6 points of accuracy and +0.010 AUC
+over seeds 0-2, each seed higher in both. It stays an option, because it is 2.2 times slower:
+1100-1500 strips/s on 2 threads with mirror averaging (this net 2900-4300), under the 2000
+strips/s this model is built for.
 Every convolution is followed by BatchNorm, which :func:`optimize_for_inference` folds into
 it. An optional ``gradients=True`` feeds the height differences along and across the strip as
 extra input channels.
@@ -67,6 +72,7 @@ __all__ = [
     "count_params",
     "create_model",
     "load_weights",
+    "model_build_kwargs",
     "optimize_for_inference",
     "register_model",
 ]
@@ -110,6 +116,38 @@ def register_model(
     if name in _REGISTRY and not overwrite:
         raise ConfigError(f"model {name!r} is already registered")
     _REGISTRY[name] = _Entry(builder, _check_head(default_head), summary)
+
+
+def model_build_kwargs(name: str, **build_kwargs) -> dict:
+    """The backbone parameters ``create_model(name, **build_kwargs)`` builds with.
+
+    The builder's keyword defaults (all but ``in_chans``) overridden by ``build_kwargs``.
+    Checkpoints and the study's cache keys record these, so that a changed default never
+    passes for the architecture a checkpoint or a cached result was made with.
+
+    Parameters
+    ----------
+    name : str
+        A registered model.
+    **build_kwargs
+
+    Returns
+    -------
+    dict
+    """
+    import inspect
+
+    if name not in _REGISTRY:
+        raise UnknownNameError(
+            f"unknown model {name!r}; available: {', '.join(available_models())}"
+        )
+    sig = inspect.signature(_REGISTRY[name].builder)
+    defaults = {
+        k: p.default
+        for k, p in sig.parameters.items()
+        if k != "in_chans" and p.default is not inspect.Parameter.empty
+    }
+    return {**defaults, **build_kwargs}
 
 
 def available_models() -> list[str]:
@@ -381,7 +419,7 @@ def create_model(
         in_chans=in_chans,
         head=head,
         dropout=float(dropout),
-        build_kwargs=build_kwargs,
+        build_kwargs=model_build_kwargs(name, **build_kwargs),
     )
     if weights is not None:
         load_weights(net, weights)

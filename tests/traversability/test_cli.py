@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 
 import numpy as np
+import pytest
 
 from locmap.cli import main
 from traversability.dataset import write_strip_dataset
@@ -97,3 +98,33 @@ def test_default_model_constant_matches_registry_and_parser_does_not_import_torc
     code = "import sys, locmap.cli as c; c.build_parser(); print('torch' in sys.modules)"
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "False"
+
+
+def test_train_model_kwargs_reach_the_checkpoint(tmp_path, capsys):
+    from traversability.train import load_trained_model
+
+    data = _dataset(tmp_path)
+    out = tmp_path / "wide"
+    kw = '{"widths": [8, 16, 24], "depths": [1, 1, 2]}'
+    args = ["train", "--dataset", str(data), "--out", str(out), "--epochs", "1"]
+    assert main([*args, "--model-kwargs", kw]) == 0
+    capsys.readouterr()
+    net = load_trained_model(out / "best.pt")
+    assert list(net.config()["build_kwargs"]["widths"]) == [8, 16, 24]
+    assert net.backbone.num_features == 2 * 24 * 5
+    # a JSON value that is not an object, or not JSON at all, is refused by the parser
+    for bad in ("[1, 2]", "{widths"):
+        with pytest.raises(SystemExit) as exc:
+            main([*args, "--model-kwargs", bad])
+        assert exc.value.code == 2
+        assert "--model-kwargs" in capsys.readouterr().err
+
+
+def test_checkpoints_record_the_resolved_architecture():
+    from traversability.models import create_model, model_build_kwargs
+
+    net = create_model("compact", "classification")
+    assert net.config()["build_kwargs"] == model_build_kwargs("compact")
+    assert model_build_kwargs("compact")["widths"] == (24, 48, 64)
+    assert model_build_kwargs("compact", widths=(8, 8, 8))["widths"] == (8, 8, 8)
+    assert model_build_kwargs("resnet50") == {"drop_path_rate": 0.0}
