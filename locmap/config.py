@@ -68,7 +68,7 @@ T = TypeVar("T")
 RESOLVED_CONFIG_NAME = "config.resolved.toml"
 
 _PathPart = str | int
-_BARE_KEY = re.compile(r"^[A-Za-z0-9_-]+$")
+_BARE_KEY = re.compile(r"[A-Za-z0-9_-]+\Z")  # \Z: "$" would accept a trailing newline
 _DOTTED_KEY = re.compile(r"^[A-Za-z0-9_-]+(\.[A-Za-z0-9_-]+)*$")
 _TOML_LINE = re.compile(r"\(at line (\d+), column (\d+)\)")
 

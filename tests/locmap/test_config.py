@@ -14,7 +14,7 @@ from pathlib import Path
 from typing import Any, Literal
 
 import pytest
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
 import locmap.config as config_module
@@ -362,6 +362,8 @@ def _drop_none(value: Any) -> Any:
 
 @settings(max_examples=200, deadline=None, database=None)
 @given(st.dictionaries(_text, _json_like, max_size=4))
+@example({"0\n": {}})  # a key ending in a newline once passed for a bare key
+@example({"a\n": 1})
 def test_property_dict_round_trip(data):
     assert tomllib.loads(dumps_toml(data)) == _drop_none(data)
 
