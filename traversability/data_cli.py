@@ -16,6 +16,25 @@ from locmap.errors import DatasetFormatError, InputError
 __all__ = ["configure_collect", "configure_repeat", "configure_strips"]
 
 
+def _add_run_args(parser: argparse.ArgumentParser) -> None:
+    """--workers, --scheduler and --progress of the commands that run trials."""
+    parser.add_argument("--workers", type=int, default=1, help="local processes (1)")
+    parser.add_argument("--scheduler", help="Dask scheduler address (host:port) or 'local-cluster'")
+    parser.add_argument(
+        "--progress",
+        action=argparse.BooleanOptionalAction,
+        default=None,
+        help="progress bar on stderr (default: when stderr is a terminal)",
+    )
+
+
+def _check_at_least_one(args: argparse.Namespace, names) -> None:
+    for name in names:
+        v = getattr(args, name)
+        if v is not None and v < 1:
+            raise InputError(f"--{name.replace('_', '-')}: must be >= 1, got {v}")
+
+
 def configure_collect(parser: argparse.ArgumentParser):
     """run the physics trials of a world (resumable, parallel)"""
     parser.description = (
@@ -25,8 +44,7 @@ def configure_collect(parser: argparse.ArgumentParser):
     )
     parser.add_argument("--world", required=True, help="registered world id or .toml file")
     parser.add_argument("--out", required=True, help="collection directory (trials.h5 inside)")
-    parser.add_argument("--workers", type=int, default=1, help="local processes (1)")
-    parser.add_argument("--scheduler", help="Dask scheduler address (host:port) or 'local-cluster'")
+    _add_run_args(parser)
     parser.add_argument("--resume", action="store_true", help="continue the collection in --out")
     parser.add_argument("--max-trials", type=int, help="only the first N trials of the plan")
     parser.add_argument("--seed", type=int, help="world seed (default: the world's)")
@@ -37,12 +55,6 @@ def configure_collect(parser: argparse.ArgumentParser):
         "--collision-resolution",
         type=float,
         help="heightfield cell size of the trials' local worlds in m (0.05)",
-    )
-    parser.add_argument(
-        "--progress",
-        action=argparse.BooleanOptionalAction,
-        default=None,
-        help="progress bar on stderr (default: when stderr is a terminal)",
     )
     return _cmd_collect
 
@@ -68,10 +80,7 @@ def _cmd_collect(args: argparse.Namespace) -> int:
     from traversability.collect import TrialParams, collect_world
 
     spec = world_spec(args.world)  # unknown world: one-line error before anything is written
-    for name in ("workers", "max_trials", "shard_size"):
-        v = getattr(args, name)
-        if v is not None and v < 1:
-            raise InputError(f"--{name.replace('_', '-')}: must be >= 1, got {v}")
+    _check_at_least_one(args, ("workers", "max_trials", "shard_size"))
     if args.seed is not None and args.seed < 0:
         raise InputError(f"--seed: must be >= 0, got {args.seed}")
     kw = {}
@@ -192,14 +201,7 @@ def configure_repeat(parser: argparse.ArgumentParser):
     parser.add_argument("--repeats", type=int, default=2, help="runs per trial (2)")
     parser.add_argument("--xy-m", type=float, default=0.025, help="largest x, y offset, m (0.025)")
     parser.add_argument("--yaw-deg", type=float, default=0.3, help="largest heading offset (0.3)")
-    parser.add_argument("--workers", type=int, default=1, help="local processes (1)")
-    parser.add_argument("--scheduler", help="Dask scheduler address (host:port) or 'local-cluster'")
-    parser.add_argument(
-        "--progress",
-        action=argparse.BooleanOptionalAction,
-        default=None,
-        help="progress bar on stderr (default: when stderr is a terminal)",
-    )
+    _add_run_args(parser)
     return _cmd_repeat
 
 
@@ -236,10 +238,7 @@ def _cmd_repeat(args: argparse.Namespace) -> int:
     from traversability.report import jsonable
     from traversability.trialset import read_trialset
 
-    for name in ("repeats", "workers", "max_trials"):
-        v = getattr(args, name)
-        if v is not None and v < 1:
-            raise InputError(f"--{name.replace('_', '-')}: must be >= 1, got {v}")
+    _check_at_least_one(args, ("repeats", "workers", "max_trials"))
     t0 = time.perf_counter()
     trials = read_trialset(_trials_path(args.trials))
     original = trials.subset(_repeat_selection(trials, args))
