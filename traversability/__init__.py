@@ -114,6 +114,7 @@ _LAZY = {
         "HEADS",
         "TraversabilityNet",
         "available_models",
+        "checkpoint_build_kwargs",
         "count_flops",
         "count_params",
         "create_model",

@@ -31,18 +31,25 @@ layer of 128 ReLU units with dropout; the compact model's default).
 The compact CNN
 ---------------
 A failure is decided by *where* something stands: a rock in a wheel track stops the rover,
-the same rock between or beside the tracks does not, and it matters little how far along the
-path it lies. The compact net therefore downsamples by 16 with plain 3 x 3 convolutions
-after a 4 x 4 stride-4 "patchify" stem (170 x 80 -> 42 x 20 -> 21 x 10 -> 11 x 5, widths
-24, 48, 64, two convolutions per stride-2 stage), and pools only along the driving direction
-(max and mean over rows), keeping the 5 lateral positions of 0.8 m each: the head sees which
-lateral band holds an obstacle. 0.18 M parameters and 21 MFLOPs per strip, against 2.37
-GFLOPs (26.6 M parameters with the thesis head) of ResNet-50 at this input size, i.e. 1/113.
-A wider variant, ``widths=(32, 64, 128), depths=(1, 2, 2)`` (0.45 M parameters, 64 MFLOPs,
-1/37), scored higher on the lunar-v0 truth strips: +0.6 points of accuracy and +0.010 AUC
-over seeds 0-2, each seed higher in both. It stays an option, because it is 2.2 times slower:
-1100-1500 strips/s on 2 threads with mirror averaging (this net 2900-4300), under the 2000
-strips/s this model is built for.
+the same rock between or beside the tracks does not. The compact net therefore downsamples by
+16 with plain 3 x 3 convolutions after a 4 x 4 stride-4 "patchify" stem (170 x 80 -> 42 x 20
+-> 21 x 10 -> 11 x 5, widths 24, 48, 64, two convolutions per stride-2 stage), and pools only
+along the driving direction, keeping the 5 lateral positions of 0.8 m each: the head sees
+which lateral band holds an obstacle. Along the drive it pools (max and mean) over
+``row_bands=3`` bands of the last map's 11 rows (4 + 4 + 3, about 3 m each; the first holds
+the rover's footprint at the start), so that the head also sees roughly where along the drive
+a feature lies. Pooled over all rows at once (``row_bands=1``, this net before), a rock under
+the start pose and one 3 m ahead look the same. On the lunar-v0 truth strips three bands
+raised the accuracy over seeds 0-2 of one 80/20 split from 93.92 to 94.63 % (AUC 0.877 ->
+0.890, every seed higher in both) and over two seeds of a second split from 94.26 to 94.84 %.
+The gain is in precision: about as many failures caught (27 against 29 of 99 on average), half
+as many false alarms (16 against 29).
+0.35 M parameters (most of them the head's) and 21 MFLOPs per strip, against 2.37 GFLOPs
+(26.6 M parameters with the thesis head) of ResNet-50 at this input size, i.e. 1/113.
+A wider variant, ``widths=(32, 64, 128), depths=(1, 2, 2)`` (64 MFLOPs, 1/37), scored higher
+than the one-band net (+0.6 points of accuracy, +0.010 AUC over seeds 0-2), no more than the
+bands do, at 2.2 times the cost: 1100-1500 strips/s on 2 threads with mirror averaging, under
+the 2000 strips/s this model is built for.
 Every convolution is followed by BatchNorm, which :func:`optimize_for_inference` folds into
 it. An optional ``gradients=True`` feeds the height differences along and across the strip as
 extra input channels.
@@ -68,6 +75,7 @@ __all__ = [
     "CompactBackbone",
     "TraversabilityNet",
     "available_models",
+    "checkpoint_build_kwargs",
     "count_flops",
     "count_params",
     "create_model",
@@ -87,6 +95,7 @@ class _Entry:
     builder: Callable[..., tuple[nn.Module, int]]
     default_head: str
     summary: str
+    legacy_kwargs: dict
 
 
 _REGISTRY: dict[str, _Entry] = {}
@@ -98,6 +107,7 @@ def register_model(
     *,
     default_head: str = "linear",
     summary: str = "",
+    legacy_kwargs: dict | None = None,
     overwrite: bool = False,
 ) -> None:
     """Register a backbone under ``name``.
@@ -111,11 +121,15 @@ def register_model(
     default_head : str
         One of :data:`HEADS`.
     summary : str
+    legacy_kwargs : dict, optional
+        Builder parameters added after checkpoints were written, each with the value that
+        builds the architecture from before it existed; a checkpoint that does not record one
+        gets that value (:func:`checkpoint_build_kwargs`).
     overwrite : bool
     """
     if name in _REGISTRY and not overwrite:
         raise ConfigError(f"model {name!r} is already registered")
-    _REGISTRY[name] = _Entry(builder, _check_head(default_head), summary)
+    _REGISTRY[name] = _Entry(builder, _check_head(default_head), summary, dict(legacy_kwargs or {}))
 
 
 def model_build_kwargs(name: str, **build_kwargs) -> dict:
@@ -150,6 +164,19 @@ def model_build_kwargs(name: str, **build_kwargs) -> dict:
     return {**defaults, **build_kwargs}
 
 
+def checkpoint_build_kwargs(name: str, recorded: dict) -> dict:
+    """The backbone parameters a checkpoint was made with, from those it ``recorded``.
+
+    A parameter the builder gained later is missing from an older checkpoint; it gets its
+    registered legacy value (e.g. ``row_bands=1`` for ``compact``), not today's default.
+    """
+    if name not in _REGISTRY:
+        raise UnknownNameError(
+            f"unknown model {name!r}; available: {', '.join(available_models())}"
+        )
+    return {**_REGISTRY[name].legacy_kwargs, **recorded}
+
+
 def available_models() -> list[str]:
     """Registered model names, the default first."""
     return sorted(_REGISTRY, key=lambda n: (n != DEFAULT_MODEL, n))
@@ -181,7 +208,8 @@ class CompactBackbone(nn.Module):
     A 4 x 4 stride-4 stem (170 x 80 -> 42 x 20), ``depths[0]`` further 3 x 3 convolutions at
     that size, then for each later stage a stride-2 3 x 3 convolution and ``depths[i] - 1``
     more (-> 21 x 10 -> 11 x 5); every convolution is followed by BatchNorm and ReLU. The
-    output is the max and the mean over rows of the last map, per channel and column.
+    output is the max and the mean over rows of the last map, per channel and column, in each
+    of ``row_bands`` consecutive bands of rows.
 
     Parameters
     ----------
@@ -190,6 +218,10 @@ class CompactBackbone(nn.Module):
         Channels of the stem and of each stride-2 stage.
     depths : sequence of int
         Convolutions per stage (``depths[0]``: after the stem; the others >= 1).
+    gradients : bool
+        Add the height differences along and across the strip as input channels.
+    row_bands : int
+        Bands of rows pooled separately (1 up to the last map's rows; 3: about 3 m each).
     """
 
     def __init__(
@@ -198,6 +230,7 @@ class CompactBackbone(nn.Module):
         widths: tuple[int, ...] = (24, 48, 64),
         depths: tuple[int, ...] = (0, 2, 2),
         gradients: bool = False,
+        row_bands: int = 3,
     ) -> None:
         super().__init__()
         self.gradients = bool(gradients)
@@ -214,11 +247,16 @@ class CompactBackbone(nn.Module):
             layers.append(_conv_bn_relu(w_in, w_out, 3, 2, 1))
             layers += [_conv_bn_relu(w_out, w_out, 3, 1, 1) for _ in range(d - 1)]
         self.features = nn.Sequential(*layers)
-        width = STRIP_SHAPE[1] // 4
+        height, width = (STRIP_SHAPE[0] - 4) // 4 + 1, STRIP_SHAPE[1] // 4
         for _ in widths[1:]:
-            width = (width + 1) // 2
+            height, width = (height + 1) // 2, (width + 1) // 2
+        bad = isinstance(row_bands, bool) or int(row_bands) != row_bands
+        if bad or not 1 <= row_bands <= height:
+            raise ConfigError(f"row_bands {row_bands!r}: need an integer in 1..{height}")
+        self.row_bands = int(row_bands)
+        self.out_height = height
         self.out_width = width
-        self.num_features = 2 * widths[-1] * width
+        self.num_features = 2 * widths[-1] * width * self.row_bands
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         if self.gradients:
@@ -227,13 +265,14 @@ class CompactBackbone(nn.Module):
             x = torch.cat([x, gy / 0.05, gx / 0.05], 1)
         f = self.features(x)
         # pool along the driving direction only: keep the lateral position of what was seen
-        return torch.cat([f.amax(dim=2), f.mean(dim=2)], dim=1).flatten(1)
+        bands = torch.tensor_split(f, self.row_bands, dim=2)
+        return torch.cat([t for b in bands for t in (b.amax(dim=2), b.mean(dim=2))], 1).flatten(1)
 
 
 def _compact(
-    in_chans: int = 1, widths=(24, 48, 64), depths=(0, 2, 2), gradients=False
+    in_chans: int = 1, widths=(24, 48, 64), depths=(0, 2, 2), gradients=False, row_bands=3
 ) -> tuple[nn.Module, int]:
-    bb = CompactBackbone(in_chans, tuple(widths), tuple(depths), gradients)
+    bb = CompactBackbone(in_chans, tuple(widths), tuple(depths), gradients, row_bands)
     return bb, bb.num_features
 
 
@@ -254,7 +293,8 @@ register_model(
     "compact",
     _compact,
     default_head="mlp",
-    summary="compact CNN for 170x80 strips (row-pooled, lateral position kept)",
+    summary="compact CNN for 170x80 strips (pooled in 3 bands along the drive)",
+    legacy_kwargs={"row_bands": 1},  # checkpoints from before the bands pooled all rows
 )
 for _arch, _summary in [
     ("resnet50", "timm ResNet-50 (thesis)"),

@@ -261,7 +261,7 @@ def load_checkpoint(path: str | os.PathLike) -> dict:
 
 
 def _build_from_config(cfg: dict, path: Path):
-    from traversability.models import create_model
+    from traversability.models import checkpoint_build_kwargs, create_model
 
     try:
         return create_model(
@@ -270,7 +270,7 @@ def _build_from_config(cfg: dict, path: Path):
             in_chans=int(cfg["in_chans"]),
             head=cfg["head"],
             dropout=float(cfg.get("dropout", 0.0)),
-            **dict(cfg.get("build_kwargs", {})),
+            **checkpoint_build_kwargs(cfg["name"], dict(cfg.get("build_kwargs", {}))),
         )
     except (KeyError, TypeError, ValueError) as exc:
         raise DatasetFormatError(

@@ -111,7 +111,7 @@ def test_train_model_kwargs_reach_the_checkpoint(tmp_path, capsys):
     capsys.readouterr()
     net = load_trained_model(out / "best.pt")
     assert list(net.config()["build_kwargs"]["widths"]) == [8, 16, 24]
-    assert net.backbone.num_features == 2 * 24 * 5
+    assert net.backbone.num_features == 2 * 24 * 5 * 3  # max and mean, 5 columns, 3 bands
     # a JSON value that is not an object, or not JSON at all, is refused by the parser
     for bad in ("[1, 2]", "{widths"):
         with pytest.raises(SystemExit) as exc:

@@ -146,3 +146,34 @@ def test_local_weights(tmp_path):
     (tmp_path / "junk.pt").write_bytes(b"not a torch file")
     with pytest.raises(DatasetFormatError, match="junk.pt"):
         load_weights(a, tmp_path / "junk.pt")
+
+
+def _bump_at(row: int) -> torch.Tensor:
+    x = torch.zeros(1, 1, 170, 80)
+    x[0, 0, row : row + 12, 30:42] = 0.3  # a 60 cm rock, 30 cm high
+    return x
+
+
+def test_row_bands_see_where_along_the_drive():
+    """One band pools over the whole drive: a rock moved by 64 cells (a multiple of the net's
+    stride of 16, away from the borders) gives the same features. Bands keep where it lies."""
+    one = _seeded(lambda: create_model("compact", row_bands=1)).eval()
+    three = _seeded(lambda: create_model("compact", row_bands=3)).eval()
+    near, far = _bump_at(40), _bump_at(104)
+    with torch.no_grad():
+        f1 = [one.backbone(x) for x in (near, far)]
+        f3 = [three.backbone(x) for x in (near, far)]
+    assert f1[0].shape == (1, 2 * 64 * 5) and f3[0].shape == (1, 3 * 2 * 64 * 5)
+    torch.testing.assert_close(f1[0], f1[1], atol=1e-6, rtol=0)
+    # the rock's response moves from the first band to the second (relative to its size)
+    assert (f3[0] - f3[1]).abs().max() > 0.5 * f3[0].abs().max()
+    # the bands split the last map's 11 rows as 4 + 4 + 3; their maxima bound the whole one's
+    assert three.backbone.out_height == 11
+    band_max = f3[0].view(3, 2, 64, 5)[:, 0]
+    torch.testing.assert_close(band_max.amax(0), f1[0].view(2, 64, 5)[0])
+
+
+def test_row_bands_are_checked():
+    for bad in (0, 12, 2.5, True):
+        with pytest.raises(ConfigError, match="row_bands"):
+            create_model("compact", row_bands=bad)

@@ -57,6 +57,35 @@ def test_train_checkpoint_round_trip(tmp_path):
     assert row["n"] == len(te) and 0 <= row["accuracy"] <= 1 and row["params"] > 0
 
 
+def test_checkpoint_from_before_the_row_bands_loads_as_one_band(tmp_path):
+    """A compact checkpoint written before ``row_bands`` existed records no such parameter;
+    it pooled over all rows, so it loads as ``row_bands=1`` (not today's default of 3)."""
+    ds, tr, te = _data()
+    res = train_model(
+        ds,
+        _cfg(epochs=1, model_kwargs={**TINY, "row_bands": 1}),
+        tmp_path,
+        train_idx=tr,
+        progress=False,
+    )
+    ckpt = load_checkpoint(tmp_path / "best.pt")
+    assert ckpt["model"]["build_kwargs"]["row_bands"] == 1
+    ckpt["model"] = {
+        **ckpt["model"],
+        "build_kwargs": {
+            k: v for k, v in ckpt["model"]["build_kwargs"].items() if k != "row_bands"
+        },
+    }
+    save_checkpoint(tmp_path / "old.pt", {k: v for k, v in ckpt.items() if k != "format"})
+    old = load_trained_model(tmp_path / "old.pt")
+    assert old.backbone.row_bands == 1 and _same_weights(old, res.model)
+    np.testing.assert_allclose(predict(old, ds, te), predict(res.model, ds, te), atol=1e-6)
+    # a recorded value wins over the legacy one
+    three = train_model(ds, _cfg(epochs=1), tmp_path / "three", train_idx=tr, progress=False)
+    assert load_trained_model(tmp_path / "three" / "best.pt").backbone.row_bands == 3
+    assert three.model.backbone.row_bands == 3
+
+
 def test_same_seed_same_weights_and_exact_resume(tmp_path):
     ds, tr, _ = _data()
     full = train_model(ds, _cfg(epochs=3), tmp_path / "a", train_idx=tr, progress=False)
