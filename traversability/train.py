@@ -21,8 +21,10 @@ with ``seed`` inside :func:`torch.random.fork_rng` (the caller's global state is
 afterwards); the batch order and the left-right mirroring (the rover and its physics are
 symmetric, so a mirrored strip has the same outcome) come from numpy generators seeded with
 ``(seed, epoch)``, and the learning rate is a closed-form cosine of the epoch. Same data,
-config and seed on the CPU give the same weights, also across an interruption and
-``resume`` (on CUDA, kernels and the GPU's generator make runs close but not bitwise equal).
+config and seed on the CPU, with the same number of torch threads, give the same weights, also
+across an interruption and ``resume``. Another thread count sums in another order, and the
+training comes out different (on CUDA, kernels and the GPU's generator make runs close but not
+bitwise equal).
 
 Checkpoints (``out_dir/last.pt`` every epoch, ``out_dir/best.pt`` at each improvement) are
 dicts of tensors and plain values, written atomically and read back with
