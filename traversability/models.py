@@ -44,7 +44,7 @@ raised the accuracy over seeds 0-2 of one 80/20 split from 93.92 to 94.63 % (AUC
 0.890, every seed higher in both) and over two seeds of a second split from 94.26 to 94.84 %.
 The gain is in precision: about as many failures caught (27 against 29 of 99 on average), half
 as many false alarms (16 against 29).
-0.35 M parameters (most of them the head's) and 21 MFLOPs per strip, against 2.37 GFLOPs
+0.34 M parameters (most of them the head's) and 21 MFLOPs per strip, against 2.37 GFLOPs
 (26.6 M parameters with the thesis head) of ResNet-50 at this input size, i.e. 1/113.
 A wider variant, ``widths=(32, 64, 128), depths=(1, 2, 2)`` (64 MFLOPs, 1/37), scored higher
 than the one-band net (+0.6 points of accuracy, +0.010 AUC over seeds 0-2), no more than the
@@ -58,6 +58,7 @@ extra input channels.
 from __future__ import annotations
 
 import copy
+import numbers
 import os
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -151,11 +152,7 @@ def model_build_kwargs(name: str, **build_kwargs) -> dict:
     """
     import inspect
 
-    if name not in _REGISTRY:
-        raise UnknownNameError(
-            f"unknown model {name!r}; available: {', '.join(available_models())}"
-        )
-    sig = inspect.signature(_REGISTRY[name].builder)
+    sig = inspect.signature(_entry(name).builder)
     defaults = {
         k: p.default
         for k, p in sig.parameters.items()
@@ -170,11 +167,15 @@ def checkpoint_build_kwargs(name: str, recorded: dict) -> dict:
     A parameter the builder gained later is missing from an older checkpoint; it gets its
     registered legacy value (e.g. ``row_bands=1`` for ``compact``), not today's default.
     """
+    return {**_entry(name).legacy_kwargs, **recorded}
+
+
+def _entry(name: str) -> _Entry:
     if name not in _REGISTRY:
         raise UnknownNameError(
             f"unknown model {name!r}; available: {', '.join(available_models())}"
         )
-    return {**_REGISTRY[name].legacy_kwargs, **recorded}
+    return _REGISTRY[name]
 
 
 def available_models() -> list[str]:
@@ -250,8 +251,8 @@ class CompactBackbone(nn.Module):
         height, width = (STRIP_SHAPE[0] - 4) // 4 + 1, STRIP_SHAPE[1] // 4
         for _ in widths[1:]:
             height, width = (height + 1) // 2, (width + 1) // 2
-        bad = isinstance(row_bands, bool) or int(row_bands) != row_bands
-        if bad or not 1 <= row_bands <= height:
+        integral = isinstance(row_bands, numbers.Integral) and not isinstance(row_bands, bool)
+        if not integral or not 1 <= row_bands <= height:
             raise ConfigError(f"row_bands {row_bands!r}: need an integer in 1..{height}")
         self.row_bands = int(row_bands)
         self.out_height = height
@@ -434,10 +435,7 @@ def create_model(
         seed it locally (``torch.random.fork_rng``) for reproducible weights, as the trainer
         does.
     """
-    if name not in _REGISTRY:
-        raise UnknownNameError(
-            f"unknown model {name!r}; available: {', '.join(available_models())}"
-        )
+    entry = _entry(name)
     task = _check_task(task)
     if in_chans not in (1, 2):
         raise ConfigError(
@@ -445,7 +443,6 @@ def create_model(
         )
     if not 0 <= dropout < 1:
         raise ConfigError(f"dropout: must lie in [0, 1), got {dropout!r}")
-    entry = _REGISTRY[name]
     head = _check_head(head or entry.default_head)
     try:
         backbone, n_features = entry.builder(in_chans=in_chans, **build_kwargs)

@@ -174,6 +174,6 @@ def test_row_bands_see_where_along_the_drive():
 
 
 def test_row_bands_are_checked():
-    for bad in (0, 12, 2.5, True):
+    for bad in (0, 12, 2.5, True, "3", None):
         with pytest.raises(ConfigError, match="row_bands"):
             create_model("compact", row_bands=bad)
