@@ -36,11 +36,9 @@ format: $(STAMP)
 	$(PY) -m ruff format .
 	$(PY) -m ruff check --fix .
 
-# run as modules (python -m benchmarks.NAME) so that benchmarks/mapping.py cannot shadow the
-# mapping package on sys.path
+# every registered benchmark (`locmap bench WHAT` runs one), one JSON object a line
 bench: $(STAMP)
-	@for b in benchmarks/[a-z]*.py; do n=$$(basename $$b .py); echo "# benchmarks.$$n" >&2; \
-		$(PY) -m benchmarks.$$n || exit 1; done
+	$(VENV)/bin/locmap bench all
 
 clean:
 	rm -rf $(VENV) results .pytest_cache

@@ -2,62 +2,44 @@
 
 The core package holds the shared types (trajectories, sensor logs, height maps), the
 Localizer plug-in point and its registry, the metrics and the glue (configs, parallel
-execution, the study pipeline, the CLI). Domain packages: ``rssi``, ``slam``, ``mapping``,
-``traversability``.
+execution). It imports no domain package and nothing heavy: every name below loads its
+module on first use, so ``import locmap`` is cheap. Domain packages: ``locmap.sim``,
+``slam``, ``rssi``, ``mapping``, ``traversability``; the top layer: ``locmap.study`` and the
+``locmap`` command (``locmap.cli``).
 """
 
-from locmap.errors import (
-    ConfigError,
-    DatasetFormatError,
-    InputError,
-    LocmapError,
-    NotAvailableError,
-    UnknownNameError,
-)
-from locmap.localization import (
-    Localizer,
-    LogStep,
-    PoseEstimate,
-    available_localizers,
-    make_localizer,
-    register,
-    run_localizer,
-)
-from locmap.metrics import ate, chi2_bounds, nees, rpe
-from locmap.pipeline import LocalizerSpec, ModelSpec, StudyConfig, run_study
-from locmap.sensorlog import SensorLog, SensorNoise, read_sensorlog, write_sensorlog
-from locmap.trajectory import Trajectory, read_tum, write_tum
+from locmap._lazy import lazy_exports
 
 __version__ = "0.1.0"
 
-__all__ = [
-    "ConfigError",
-    "DatasetFormatError",
-    "InputError",
-    "Localizer",
-    "LocalizerSpec",
-    "LocmapError",
-    "LogStep",
-    "ModelSpec",
-    "NotAvailableError",
-    "PoseEstimate",
-    "SensorLog",
-    "SensorNoise",
-    "StudyConfig",
-    "Trajectory",
-    "UnknownNameError",
-    "__version__",
-    "ate",
-    "available_localizers",
-    "chi2_bounds",
-    "make_localizer",
-    "nees",
-    "read_sensorlog",
-    "read_tum",
-    "register",
-    "rpe",
-    "run_localizer",
-    "run_study",
-    "write_sensorlog",
-    "write_tum",
-]
+__getattr__, __dir__, __all__ = lazy_exports(
+    __name__,
+    {
+        "ConfigError": "errors",
+        "DatasetFormatError": "errors",
+        "InputError": "errors",
+        "LocmapError": "errors",
+        "NotAvailableError": "errors",
+        "UnknownNameError": "errors",
+        "Registry": "registry",
+        "Localizer": "localization",
+        "LogStep": "localization",
+        "PoseEstimate": "localization",
+        "available_localizers": "localization",
+        "make_localizer": "localization",
+        "register": "localization",
+        "run_localizer": "localization",
+        "ate": "metrics",
+        "chi2_bounds": "metrics",
+        "nees": "metrics",
+        "rpe": "metrics",
+        "SensorLog": "sensorlog",
+        "SensorNoise": "sensorlog",
+        "read_sensorlog": "sensorlog",
+        "write_sensorlog": "sensorlog",
+        "Trajectory": "trajectory",
+        "read_tum": "trajectory",
+        "write_tum": "trajectory",
+    },
+)
+__all__ = [*__all__, "__version__"]

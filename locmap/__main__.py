@@ -1,3 +1,5 @@
+"""``python -m locmap``: the ``locmap`` command."""
+
 import sys
 
 from locmap.cli import main

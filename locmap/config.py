@@ -3,6 +3,9 @@
 Configurations are plain :func:`dataclasses.dataclass` classes whose fields carry type
 hints. This module turns TOML tables (or any mapping) into such dataclasses with strict
 checking, writes them back as TOML, and derives a stable hash used to cache study stages.
+Reading and writing the text itself (:func:`read_toml`, :func:`to_dict`, :func:`dumps_toml`,
+through :mod:`tomllib` and :mod:`tomli_w`) lives in :mod:`locmap.config_io`; the names are
+re-exported here.
 
 Supported field types: ``int``, ``float`` (an ``int`` is accepted and converted),
 ``bool`` (strict: ``0``/``1`` are *not* booleans), ``str``, :class:`pathlib.Path` (from a
@@ -34,7 +37,6 @@ import difflib
 import functools
 import hashlib
 import json
-import math
 import numbers
 import os
 import re
@@ -46,6 +48,16 @@ from pathlib import Path, PurePath
 from typing import Any, Literal, TypeVar
 
 from locmap._io import atomic_write_text
+from locmap.config_io import (
+    _describe,
+    _dotted,
+    _field_default,
+    _is_dataclass_instance,
+    _PathPart,
+    dumps_toml,
+    read_toml,
+    to_dict,
+)
 from locmap.errors import ConfigError
 
 __all__ = [
@@ -57,6 +69,7 @@ __all__ = [
     "from_dict",
     "load_config",
     "parse_override",
+    "read_toml",
     "replace",
     "save_resolved_config",
     "to_dict",
@@ -67,10 +80,7 @@ T = TypeVar("T")
 #: File name written by :func:`save_resolved_config` when given a directory.
 RESOLVED_CONFIG_NAME = "config.resolved.toml"
 
-_PathPart = str | int
-_BARE_KEY = re.compile(r"[A-Za-z0-9_-]+\Z")  # \Z: "$" would accept a trailing newline
 _DOTTED_KEY = re.compile(r"^[A-Za-z0-9_-]+(\.[A-Za-z0-9_-]+)*$")
-_TOML_LINE = re.compile(r"\(at line (\d+), column (\d+)\)")
 
 
 # ----------------------------------------------------------------------------------------
@@ -151,8 +161,11 @@ def _build(
     source: str,
     base: Any,
 ) -> T:
-    """Instantiate ``cls`` from ``data``; fields absent from ``data`` come from ``base``
-    (an instance of ``cls``) when given, else from the field defaults."""
+    """Instantiate ``cls`` from ``data``.
+
+    Fields absent from ``data`` come from ``base`` (an instance of ``cls``) when given,
+    else from the field defaults.
+    """
     fields = _init_fields(cls)
     hints = _hints(cls)
     for key in data:
@@ -292,30 +305,9 @@ def _init_fields(cls: type) -> dict[str, dataclasses.Field]:
     return {f.name: f for f in dataclasses.fields(cls) if f.init}
 
 
-def _field_default(field: dataclasses.Field) -> Any:
-    if field.default is not dataclasses.MISSING:
-        return field.default
-    if field.default_factory is not dataclasses.MISSING:
-        return field.default_factory()
-    return None
-
-
 # ----------------------------------------------------------------------------------------
 # Error messages
 # ----------------------------------------------------------------------------------------
-
-
-def _dotted(path: tuple[_PathPart, ...]) -> str:
-    out = ""
-    for part in path:
-        if isinstance(part, int):
-            out += f"[{part}]"
-        elif _BARE_KEY.match(part):
-            out += f".{part}" if out else part
-        else:
-            quoted = json.dumps(part, ensure_ascii=False)
-            out += f".{quoted}" if out else quoted
-    return out
 
 
 def _where(source: str, path: tuple[_PathPart, ...]) -> str:
@@ -344,13 +336,6 @@ def _unknown_key_message(key, fields, path, source) -> str:
         message += f" (did you mean {close[0]!r}?)"
     message += "; valid keys: " + (", ".join(valid) if valid else "(none)")
     return message
-
-
-def _describe(value: Any) -> str:
-    text = repr(value)
-    if len(text) > 60:
-        text = text[:57] + "..."
-    return f"{type(value).__name__} {text}"
 
 
 def _type_name(tp: Any) -> str:
@@ -407,229 +392,12 @@ def load_config(path: str | os.PathLike, cls: type[T]) -> T:
         (see :func:`from_dict`).
     """
     source = os.fspath(path)
-    return from_dict(cls, _read_toml(source), source=source)
-
-
-def _read_toml(source: str) -> dict[str, Any]:
-    try:
-        raw = Path(source).read_bytes()
-    except FileNotFoundError:
-        raise ConfigError(f"{source}: config file not found") from None
-    except OSError as exc:
-        raise ConfigError(f"{source}: cannot read config file: {exc.strerror or exc}") from None
-    try:
-        text = raw.decode("utf-8")
-    except UnicodeDecodeError as exc:
-        raise ConfigError(f"{source}: not UTF-8 text (byte {exc.start})") from None
-    try:
-        return tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        match = _TOML_LINE.search(str(exc))
-        where = f"{source}:{match.group(1)}" if match else source
-        raise ConfigError(f"{where}: invalid TOML: {exc}") from exc
+    return from_dict(cls, read_toml(source), source=source)
 
 
 # ----------------------------------------------------------------------------------------
 # Writing: plain dicts, TOML, JSON, hash
 # ----------------------------------------------------------------------------------------
-
-
-def to_dict(obj: Any) -> dict[str, Any]:
-    """Convert a config dataclass (or mapping) to plain, JSON- and TOML-safe values.
-
-    Like :func:`dataclasses.asdict`, but paths become ``str``, tuples become lists,
-    numpy scalars become Python numbers, and ``init=False`` fields are left out (they
-    are derived, so :func:`from_dict` would refuse them).
-
-    Parameters
-    ----------
-    obj : dataclass instance or Mapping
-
-    Returns
-    -------
-    dict
-        Nested dicts, lists, str, int, float, bool and None only.
-
-    Raises
-    ------
-    ConfigError
-        A value of a type that has no TOML/JSON form.
-    """
-    if not (_is_dataclass_instance(obj) or isinstance(obj, Mapping)):
-        raise TypeError(f"to_dict needs a dataclass instance or a mapping, got {type(obj)!r}")
-    return _plain(obj, ())
-
-
-def _is_dataclass_instance(obj: Any) -> bool:
-    return dataclasses.is_dataclass(obj) and not isinstance(obj, type)
-
-
-def _plain(value: Any, path: tuple[_PathPart, ...]) -> Any:
-    if value is None or isinstance(value, (bool, str)):
-        return value
-    if _is_dataclass_instance(value):
-        return {
-            f.name: _plain(getattr(value, f.name), (*path, f.name))
-            for f in dataclasses.fields(value)
-            if f.init
-        }
-    if isinstance(value, Mapping):
-        out = {}
-        for key, item in value.items():
-            if not isinstance(key, str):
-                raise ConfigError(
-                    f"{_dotted(path) or '<config>'}: keys must be str, got {_describe(key)}"
-                )
-            out[key] = _plain(item, (*path, key))
-        return out
-    if isinstance(value, (list, tuple)):
-        return [_plain(v, (*path, i)) for i, v in enumerate(value)]
-    if isinstance(value, PurePath):
-        return str(value)
-    # numbers ABCs also cover numpy scalars, which would otherwise leak into JSON/TOML.
-    if isinstance(value, numbers.Integral):
-        return int(value)
-    if isinstance(value, numbers.Real):
-        return float(value)
-    raise ConfigError(f"{_dotted(path) or '<config>'}: cannot serialise {_describe(value)}")
-
-
-def dumps_toml(obj: Any) -> str:
-    """Write a config dataclass or a mapping as TOML text.
-
-    Nested dataclasses and mappings become ``[tables]``, lists become arrays (mappings
-    inside arrays become inline tables), strings are escaped, and floats are written with
-    ``repr`` so they read back bit for bit (``inf`` and ``nan`` included). ``None`` values
-    are omitted: TOML has no null, and an omitted key reads back as the default.
-
-    Parameters
-    ----------
-    obj : dataclass instance or Mapping
-
-    Returns
-    -------
-    str
-        TOML text; for a dataclass ``from_dict(type(obj), tomllib.loads(text)) == obj``.
-
-    Raises
-    ------
-    ConfigError
-        A dataclass field is ``None`` but its default is not (the file would read back
-        as a different config), ``None`` inside an array, or an unsupported value.
-    """
-    if _is_dataclass_instance(obj):
-        _check_none_defaults(obj, ())
-    lines: list[str] = []
-    _dump_table(to_dict(obj), (), lines)
-    return "\n".join(lines) + ("\n" if lines else "")
-
-
-def _check_none_defaults(obj: Any, path: tuple[_PathPart, ...], base: Any = None) -> None:
-    """Refuse ``None`` where reading the file back would give something else.
-
-    ``base`` is the instance whose values fill omitted keys on reading (a parent's
-    default instance); without one, the class defaults do.
-    """
-    if _is_dataclass_instance(obj):
-        for field in dataclasses.fields(obj):
-            if not field.init:
-                continue
-            value = getattr(obj, field.name)
-            if base is not None:
-                default, required = getattr(base, field.name), False
-            else:
-                default = _field_default(field)
-                required = (
-                    field.default is dataclasses.MISSING
-                    and field.default_factory is dataclasses.MISSING
-                )
-            if value is None:
-                if required or default is not None:
-                    raise ConfigError(
-                        f"{_dotted((*path, field.name))}: is None but its default is not; "
-                        "TOML has no null, so this config cannot be written as TOML"
-                    )
-            else:
-                nested_base = default if type(default) is type(value) else None
-                _check_none_defaults(value, (*path, field.name), nested_base)
-    elif isinstance(obj, Mapping):
-        for key, value in obj.items():
-            _check_none_defaults(value, (*path, str(key)))
-    elif isinstance(obj, (list, tuple)):
-        for i, value in enumerate(obj):
-            _check_none_defaults(value, (*path, i))
-
-
-def _dump_table(table: Mapping[str, Any], path: tuple[str, ...], lines: list[str]) -> None:
-    # Key/value pairs must come before sub-tables: after a [header] every pair belongs to it.
-    subtables = []
-    for key, value in table.items():
-        if value is None:
-            continue
-        if isinstance(value, Mapping):
-            subtables.append((key, value))
-        else:
-            lines.append(f"{_toml_key(key)} = {_toml_value(value, (*path, key))}")
-    for key, value in subtables:
-        sub_path = (*path, key)
-        if lines:
-            lines.append("")
-        lines.append("[" + ".".join(_toml_key(k) for k in sub_path) + "]")
-        _dump_table(value, sub_path, lines)
-
-
-def _toml_key(key: str) -> str:
-    return key if _BARE_KEY.match(key) else _toml_str(key)
-
-
-def _toml_value(value: Any, path: tuple[_PathPart, ...]) -> str:
-    if isinstance(value, bool):
-        return "true" if value else "false"
-    if isinstance(value, int):
-        return str(value)
-    if isinstance(value, float):
-        if math.isnan(value):
-            return "nan"  # TOML has no signed NaN payloads; repr would say 'nan' anyway
-        return repr(value)
-    if isinstance(value, str):
-        return _toml_str(value)
-    if isinstance(value, list):
-        items = []
-        for i, item in enumerate(value):
-            if item is None:
-                raise ConfigError(
-                    f"{_dotted((*path, i))}: None inside an array cannot be written as TOML"
-                )
-            items.append(_toml_value(item, (*path, i)))
-        return "[" + ", ".join(items) + "]"
-    if isinstance(value, Mapping):
-        pairs = [
-            f"{_toml_key(k)} = {_toml_value(v, (*path, k))}"
-            for k, v in value.items()
-            if v is not None
-        ]
-        return "{" + ", ".join(pairs) + "}" if pairs else "{}"
-    raise ConfigError(f"{_dotted(path)}: cannot write {_describe(value)} as TOML")
-
-
-_TOML_ESCAPES = {'"': '\\"', "\\": "\\\\", "\b": "\\b", "\t": "\\t", "\n": "\\n"}
-_TOML_ESCAPES.update({"\f": "\\f", "\r": "\\r"})
-
-
-def _toml_str(text: str) -> str:
-    out = ['"']
-    for ch in text:
-        code = ord(ch)
-        if ch in _TOML_ESCAPES:
-            out.append(_TOML_ESCAPES[ch])
-        elif code < 0x20 or code == 0x7F:
-            out.append(f"\\u{code:04X}")
-        elif 0xD800 <= code <= 0xDFFF:
-            raise ConfigError(f"string {text!r} holds a lone surrogate; TOML text must be UTF-8")
-        else:
-            out.append(ch)
-    out.append('"')
-    return "".join(out)
 
 
 def config_to_json(obj: Any, *, indent: int | None = None) -> str:

@@ -9,7 +9,6 @@ quaternions stored x, y, z, w; transforms named by the frames they map,
 from __future__ import annotations
 
 import numpy as np
-from scipy.spatial.transform import Rotation
 
 from locmap.errors import InputError
 
@@ -194,6 +193,8 @@ def se3_from_xyz_quat(xyz, quat_xyzw) -> np.ndarray:
     -------
     (..., 4, 4) float64 ndarray
     """
+    from scipy.spatial.transform import Rotation
+
     xyz = np.asarray(xyz, dtype=float)
     q = _check_quat(quat_xyzw)
     if xyz.shape[-1:] != (3,):
@@ -212,6 +213,8 @@ def se3_to_xyz_quat(T) -> tuple[np.ndarray, np.ndarray]:
 
     The quaternion's sign is chosen with w >= 0 so that the result is unique.
     """
+    from scipy.spatial.transform import Rotation
+
     T = np.asarray(T, dtype=float)
     if T.shape[-2:] != (4, 4):
         raise InputError(f"T: expected (..., 4, 4) matrices, got {T.shape}")
@@ -223,6 +226,8 @@ def se3_to_xyz_quat(T) -> tuple[np.ndarray, np.ndarray]:
 
 def quat_from_rpy(roll_rad, pitch_rad, yaw_rad) -> np.ndarray:
     """x, y, z, w quaternions from roll, pitch, yaw (intrinsic z-y'-x'', as ROS)."""
+    from scipy.spatial.transform import Rotation
+
     rpy = np.stack(
         np.broadcast_arrays(*(np.asarray(v, float) for v in (roll_rad, pitch_rad, yaw_rad))), -1
     )
@@ -234,6 +239,8 @@ def quat_from_rpy(roll_rad, pitch_rad, yaw_rad) -> np.ndarray:
 
 def rpy_from_quat(quat_xyzw) -> np.ndarray:
     """Roll, pitch, yaw (..., 3) of x, y, z, w quaternions; yaw wrapped to [-pi, pi)."""
+    from scipy.spatial.transform import Rotation
+
     q = _check_quat(quat_xyzw)
     batch = q.shape[:-1]
     rpy = Rotation.from_quat(q.reshape(-1, 4)).as_euler("xyz").reshape((*batch, 3))
@@ -249,6 +256,8 @@ def yaw_from_quat(quat_xyzw):
 
 def rpy_from_matrix(T) -> np.ndarray:
     """Roll, pitch, yaw (..., 3) of (..., 3, 3) rotations or (..., 4, 4) transforms."""
+    from scipy.spatial.transform import Rotation
+
     T = np.asarray(T, dtype=float)
     if T.shape[-2:] not in ((3, 3), (4, 4)):
         raise InputError(f"T: expected (..., 3, 3) or (..., 4, 4), got {T.shape}")

@@ -13,31 +13,29 @@ first lookup that needs them.
 
 from __future__ import annotations
 
-import difflib
-import importlib.metadata
 import inspect
-import sys
-import threading
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Protocol, runtime_checkable
 
 import numpy as np
-from tqdm import tqdm
 
-from locmap.errors import ConfigError, InputError, UnknownNameError
+from locmap.errors import ConfigError, InputError
 from locmap.geometry import quat_from_rpy, se3_to_xyz_quat, wrap_angle
+from locmap.registry import Registry
 from locmap.sensorlog import SensorLog
 from locmap.trajectory import Trajectory
 
 __all__ = [
     "ENTRY_POINT_GROUP",
+    "LOCALIZERS",
     "Localizer",
     "LogStep",
     "PoseEstimate",
     "available_localizers",
     "initial_estimate",
     "iter_steps",
+    "localizer_family",
     "localizer_info",
     "make_localizer",
     "register",
@@ -156,6 +154,7 @@ class PoseEstimate:
 
     @classmethod
     def from_se2(cls, pose, cov, T_world_base=None) -> PoseEstimate:
+        """An estimate from ``pose (3,)`` = ``x, y, yaw`` and its covariance ``(3, 3)``."""
         return cls(float(pose[0]), float(pose[1]), float(pose[2]), cov, T_world_base)
 
 
@@ -179,76 +178,69 @@ class Localizer(Protocol):
 # ---------------------------------------------------------------------------------------
 # registry
 
-_registry: dict[str, Callable[..., Localizer]] = {}
-_entry_points_loaded = False
-_lock = threading.RLock()
+
+def _check_factory(name: str, factory) -> None:
+    if not callable(factory):
+        raise ConfigError(f"localizer {name!r}: factory {factory!r} is not callable")
 
 
-def register(name: str, factory: Callable[..., Localizer], *, overwrite: bool = False) -> None:
+#: The localizers: the core's register on import of :mod:`locmap.localizers`, packages
+#: through the entry-point group ``locmap.localizers`` (loaded on first use).
+LOCALIZERS: Registry[Callable[..., Localizer]] = Registry(
+    "localizer",
+    entry_point_group=ENTRY_POINT_GROUP,
+    preload=("locmap.localizers",),
+    check=_check_factory,
+)
+
+
+def register(
+    name: str, factory: Callable[..., Localizer], *, overwrite: bool = False, **metadata
+) -> None:
     """Make ``factory(**params)`` available as ``make_localizer(name, **params)``.
+
+    Parameters
+    ----------
+    name : str
+    factory : callable
+        Returns an object that keeps the :class:`Localizer` protocol.
+    overwrite : bool
+        Replace an existing entry quietly; otherwise replacing one warns
+        (:class:`~locmap.registry.RegistryWarning`).
+    **metadata
+        E.g. ``family="slam"``: the line of the study's accuracy-vs-ATE plots
+        (default: the name itself).
 
     Raises
     ------
     ConfigError
-        If ``name`` is taken by another factory and ``overwrite`` is False.
+        An empty name or a factory that is not callable.
     """
-    if not isinstance(name, str) or not name:
-        raise ConfigError(f"localizer name must be a non-empty string, got {name!r}")
-    if not callable(factory):
-        raise ConfigError(f"localizer {name!r}: factory {factory!r} is not callable")
-    with _lock:
-        old = _registry.get(name)
-        if old is not None and old is not factory and not overwrite:
-            raise ConfigError(f"localizer {name!r} is already registered (by {old!r})")
-        _registry[name] = factory
+    LOCALIZERS.register(name, factory, overwrite=overwrite, **metadata)
 
 
 def unregister(name: str) -> None:
     """Remove ``name`` from the registry (for tests and plug-in development)."""
-    with _lock:
-        _registry.pop(name, None)
-
-
-def _load_entry_points() -> None:
-    global _entry_points_loaded
-    with _lock:
-        if _entry_points_loaded:
-            return
-        _entry_points_loaded = True
-        import locmap.localizers  # noqa: F401  (the core localizers register on import)
-
-        for ep in importlib.metadata.entry_points(group=ENTRY_POINT_GROUP):
-            if ep.name in _registry:
-                continue
-            try:
-                factory = ep.load()
-            except Exception as exc:  # a broken plug-in must not break the others
-                print(
-                    f"locmap: warning: cannot load localizer plug-in {ep.name!r} "
-                    f"({ep.value}): {exc}",
-                    file=sys.stderr,
-                )
-                continue
-            if ep.name not in _registry:
-                register(ep.name, factory)
+    LOCALIZERS.unregister(name)
 
 
 def available_localizers() -> list[str]:
-    """Sorted names of every registered localizer, plug-ins included."""
-    _load_entry_points()
-    return sorted(_registry)
+    """Sorted names of every registered localizer whose plug-in loads (a broken one warns)."""
+    return LOCALIZERS.loadable()
+
+
+def localizer_family(name: str) -> str:
+    """The family of a registered localizer (``slam``, ``rssi``, ...; default its name).
+
+    From the registration's ``family`` metadata, else the factory's ``family`` attribute.
+    """
+    factory = LOCALIZERS.get(name)  # first: resolving a plug-in may register its metadata
+    family = LOCALIZERS.metadata(name).get("family") or getattr(factory, "family", None)
+    return str(family) if family else name
 
 
 def _factory(name: str) -> Callable[..., Localizer]:
-    _load_entry_points()
-    try:
-        return _registry[name]
-    except KeyError:
-        close = difflib.get_close_matches(name, list(_registry), n=3)
-        hint = f"; did you mean {', '.join(map(repr, close))}?" if close else ""
-        raise UnknownNameError(
-            f"unknown localizer {name!r}{hint} (available: {', '.join(sorted(_registry))})"
-        ) from None
+    return LOCALIZERS.get(name)
 
 
 def make_localizer(name: str, *, log: SensorLog | None = None, **params) -> Localizer:
@@ -391,10 +383,13 @@ def run_localizer(
     xyz = np.zeros((n, 3))
     quat = np.zeros((n, 4))
     covs = np.zeros((n, 3, 3))
-    show = sys.stderr.isatty() if progress is None else progress
+    from tqdm import tqdm
+
     steps = iter_steps(log, with_truth=bool(getattr(localizer, "uses_truth", False)))
     name = getattr(localizer, "name", type(localizer).__name__)
-    for step in tqdm(steps, total=n, desc=f"localize {name}", disable=not show, leave=False):
+    # disable=None: tqdm shows the bar only when stderr is a terminal
+    disable = None if progress is None else not progress
+    for step in tqdm(steps, total=n, desc=f"localize {name}", disable=disable, leave=False):
         est = localizer.step(step)
         if not isinstance(est, PoseEstimate):
             raise InputError(

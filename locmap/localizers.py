@@ -11,22 +11,9 @@ import numpy as np
 from locmap.errors import ConfigError
 from locmap.geometry import se2_compose, se2_compose_jacobians, se2_relative, se3_from_xyz_quat
 from locmap.localization import LogStep, PoseEstimate, register
-from locmap.sensorlog import SensorNoise
+from locmap.sensorlog import SensorNoise, as_noise
 
 __all__ = ["DeadReckoning", "GroundTruth", "PerturbedTruth"]
-
-
-def _as_noise(noise) -> SensorNoise:
-    if noise is None:
-        return SensorNoise()
-    if isinstance(noise, SensorNoise):
-        return noise
-    if isinstance(noise, dict):
-        try:
-            return SensorNoise(**noise)
-        except TypeError as exc:
-            raise ConfigError(f"noise: {exc}") from None
-    raise ConfigError(f"noise: expected a SensorNoise or a table of its fields, got {noise!r}")
 
 
 def _nonneg(name: str, value) -> float:
@@ -52,13 +39,15 @@ class GroundTruth:
     uses_truth = True
 
     def reset(self, initial: PoseEstimate, *, seed: int | None = None) -> None:
-        pass
+        """Nothing to reset: every step is the truth."""
 
     def step(self, step: LogStep) -> PoseEstimate:
+        """The step's true pose, with zero covariance."""
         T = se3_from_xyz_quat(step.truth_xyz, step.truth_quat_xyzw)
         return PoseEstimate.from_se2(step.truth_se2, np.zeros((3, 3)), T_world_base=T)
 
     def finalize(self):
+        """None: the per-step poses stand."""
         return None
 
 
@@ -76,21 +65,24 @@ class DeadReckoning:
     uses_truth = False
 
     def __init__(self, noise: SensorNoise | dict | None = None) -> None:
-        self.noise = _as_noise(noise)
+        self.noise = as_noise(noise)
         self._pose = np.zeros(3)
         self._P = np.zeros((3, 3))
 
     def reset(self, initial: PoseEstimate, *, seed: int | None = None) -> None:
+        """Start at ``initial`` with its covariance (the seed is unused: nothing is random)."""
         self._pose = initial.se2
         self._P = initial.cov.copy()
 
     def step(self, step: LogStep) -> PoseEstimate:
+        """Compose the step's odometry onto the pose and grow the covariance."""
         u = step.odom
         if step.index > 0:
             self._pose, self._P = _propagate(self._pose, self._P, u, self.noise.odom_cov(u))
         return PoseEstimate.from_se2(self._pose, self._P)
 
     def finalize(self):
+        """None: the per-step poses stand."""
         return None
 
 
@@ -139,12 +131,14 @@ class PerturbedTruth:
         self._P = np.zeros((3, 3))
 
     def reset(self, initial: PoseEstimate, *, seed: int | None = None) -> None:
+        """Start at ``initial``; ``seed`` seeds the error's random stream."""
         self._rng = np.random.default_rng(seed)
         self._est = initial.se2
         self._P = initial.cov.copy()
         self._prev_truth = None
 
     def step(self, step: LogStep) -> PoseEstimate:
+        """The true pose with the drift integrated so far and white noise added."""
         truth = step.truth_se2
         if self._prev_truth is not None:
             u = se2_relative(self._prev_truth, truth)
@@ -167,9 +161,11 @@ class PerturbedTruth:
         return PoseEstimate.from_se2(pose, P, T_world_base=T_pert)
 
     def finalize(self):
+        """None: the per-step poses stand."""
         return None
 
     def get_params(self) -> dict:
+        """The error parameters, by name (as the constructor takes them)."""
         return {
             k: getattr(self, k)
             for k in (

@@ -11,8 +11,6 @@ from dataclasses import dataclass, field
 from typing import Literal
 
 import numpy as np
-from scipy.spatial.transform import Rotation
-from scipy.stats import chi2
 
 from locmap.errors import InputError
 from locmap.geometry import se2_relative, se3_inverse, wrap_angle
@@ -46,6 +44,7 @@ class ErrorStats:
 
     @classmethod
     def of(cls, errors: np.ndarray) -> ErrorStats:
+        """Summary of a (N,) array of errors (N >= 1)."""
         e = np.asarray(errors, dtype=float)
         if e.size == 0:
             raise InputError("no errors to summarise (no matched poses)")
@@ -85,6 +84,7 @@ class ATEResult:
 
     @property
     def rmse(self) -> float:
+        """RMSE of the translation errors in metres (the ATE)."""
         return self.translation.rmse
 
 
@@ -261,6 +261,8 @@ def rpe(
         trans = np.linalg.norm(e[:, :2], axis=1)
         rot = np.abs(e[:, 2])
     else:
+        from scipy.spatial.transform import Rotation
+
         Te, Tr = est_m.matrices(), ref_m.matrices()
         d_est = se3_inverse(Te[i]) @ Te[j]
         d_ref = se3_inverse(Tr[i]) @ Tr[j]
@@ -325,6 +327,8 @@ def chi2_bounds(dof: int, n_runs: int = 1, confidence: float = 0.95) -> tuple[fl
     """
     if dof < 1 or n_runs < 1 or not 0 < confidence < 1:
         raise InputError("chi2_bounds: need dof >= 1, n_runs >= 1 and 0 < confidence < 1")
+    from scipy.stats import chi2
+
     a = (1.0 - confidence) / 2.0
     k = dof * n_runs
     return float(chi2.ppf(a, k) / n_runs), float(chi2.ppf(1.0 - a, k) / n_runs)

@@ -31,17 +31,18 @@ oversubscribes the machine; a serial run uses whatever the caller's environment 
 
 from __future__ import annotations
 
+import contextlib
 import numbers
 import re
 import sys
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Iterable, Iterator
 from typing import Any, TypeVar
 
 import numpy as np
 
 from locmap.errors import ConfigError, InputError
 
-__all__ = ["LOCAL_CLUSTER", "check_scheduler", "map_tasks", "spawn_seeds"]
+__all__ = ["LOCAL_CLUSTER", "check_scheduler", "map_tasks", "shared_scheduler", "spawn_seeds"]
 
 T = TypeVar("T")
 R = TypeVar("R")
@@ -142,12 +143,11 @@ def map_tasks(
     items = list(items)
     if not items:
         return []
-    show = _want_progress(progress)
     if kind is None:
         if workers == 1:
-            return _run_serial(fn, items, show, desc)
-        return _run_joblib(fn, items, int(workers), show, desc)
-    return _run_dask(fn, items, int(workers), scheduler, kind, show, desc)
+            return _run_serial(fn, items, progress, desc)
+        return _run_joblib(fn, items, int(workers), progress, desc)
+    return _run_dask(fn, items, int(workers), scheduler, kind, progress, desc)
 
 
 def check_scheduler(scheduler: Any) -> str | None:
@@ -185,38 +185,31 @@ def _scheduler_kind(scheduler: Any) -> str | None:
     )
 
 
-def _want_progress(progress: bool | None) -> bool:
-    if progress is not None:
-        return bool(progress)
-    try:
-        return bool(sys.stderr.isatty())
-    except (AttributeError, ValueError):  # stderr replaced, None, or closed
-        return False
-
-
-def _progress_bar(show: bool, total: int, desc: str | None):
+def _progress_bar(progress: bool | None, total: int, desc: str | None):
+    """A tqdm bar on stderr; ``progress=None`` leaves it to tqdm (off when not a terminal)."""
     from tqdm import tqdm
 
-    return tqdm(total=total, desc=desc, disable=not show, file=sys.stderr)
+    disable = None if progress is None else not progress
+    return tqdm(total=total, desc=desc, disable=disable, file=sys.stderr)
 
 
-def _run_serial(fn, items, show, desc):
+def _run_serial(fn, items, progress, desc):
     results = []
-    with _progress_bar(show, len(items), desc) as bar:
+    with _progress_bar(progress, len(items), desc) as bar:
         for item in items:
             results.append(fn(item))
             bar.update(1)
     return results
 
 
-def _run_joblib(fn, items, workers, show, desc):
+def _run_joblib(fn, items, workers, progress, desc):
     from joblib import Parallel, delayed
 
     # "generator" (not "generator_unordered") yields in input order, which is the order
     # the results are returned in; the bar may lag behind finished tasks, never run ahead.
     parallel = Parallel(n_jobs=workers, backend="loky", return_as="generator")
     results = []
-    with _progress_bar(show, len(items), desc) as bar:
+    with _progress_bar(progress, len(items), desc) as bar:
         outputs = parallel(delayed(fn)(item) for item in items)
         try:
             for result in outputs:
@@ -228,7 +221,7 @@ def _run_joblib(fn, items, workers, show, desc):
     return results
 
 
-def _run_dask(fn, items, workers, scheduler, kind, show, desc):
+def _run_dask(fn, items, workers, scheduler, kind, progress, desc):
     from distributed import Client, LocalCluster, as_completed
 
     cluster = None
@@ -247,7 +240,7 @@ def _run_dask(fn, items, workers, scheduler, kind, show, desc):
         try:
             # pure=False: equal items are separate tasks, never merged by key.
             futures = client.map(fn, items, pure=False)
-            with _progress_bar(show, len(futures), desc) as bar:
+            with _progress_bar(progress, len(futures), desc) as bar:
                 for future in as_completed(futures):
                     if future.status == "error":
                         try:
@@ -262,3 +255,38 @@ def _run_dask(fn, items, workers, scheduler, kind, show, desc):
     finally:
         if cluster is not None:
             cluster.close()
+
+
+@contextlib.contextmanager
+def shared_scheduler(scheduler: str | None, workers: int) -> Iterator[str | None]:
+    """The ``scheduler`` to pass to many :func:`map_tasks` calls in a row.
+
+    ``"local-cluster"`` starts one :class:`distributed.LocalCluster` of ``workers``
+    single-threaded processes (the cluster :func:`map_tasks` would start per call) for the
+    whole block and yields its address; it is closed when the block ends. Any other value
+    (None, an address) is yielded as it is.
+
+    Parameters
+    ----------
+    scheduler : str or None
+        As for :func:`map_tasks`.
+    workers : int
+        Dask workers of the local cluster.
+
+    Yields
+    ------
+    str or None
+        The scheduler for the calls inside the block.
+    """
+    if scheduler != LOCAL_CLUSTER:
+        yield scheduler
+        return
+    from distributed import LocalCluster
+
+    cluster = LocalCluster(
+        n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None
+    )
+    try:
+        yield cluster.scheduler_address
+    finally:
+        cluster.close()

@@ -15,7 +15,8 @@ One file per run, laid out as DESIGN.md says::
                       positions with readings, for training RSSI networks [optional group]
 
 All streams share the step index: row i of truth, odom, imu and rssi belongs to time t[i].
-Datasets are chunked and gzip-compressed; files are written atomically.
+Datasets are chunked and gzip-compressed and carry no timestamps (``track_times=False``), so
+the same log gives the same bytes; files are written atomically (:mod:`locmap._hdf5`).
 """
 
 from __future__ import annotations
@@ -25,10 +26,9 @@ import os
 from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
 
-import h5py
 import numpy as np
 
-from locmap._io import atomic_path
+from locmap._hdf5 import create_dataset, open_h5, read_dataset, write_h5
 from locmap.errors import DatasetFormatError, InputError
 
 __all__ = [
@@ -37,6 +37,7 @@ __all__ = [
     "LandmarkObservations",
     "SensorLog",
     "SensorNoise",
+    "as_noise",
     "read_sensorlog",
     "write_sensorlog",
 ]
@@ -87,6 +88,28 @@ class SensorNoise:
     def odom_cov(self, delta) -> np.ndarray:
         """Covariance (3, 3) of one odometry increment ``delta (3,)``."""
         return np.diag(self.odom_std(delta) ** 2)
+
+
+def as_noise(noise) -> SensorNoise:
+    """A :class:`SensorNoise` from None (the defaults), a SensorNoise or a TOML table.
+
+    Raises
+    ------
+    ConfigError
+        A table with unknown fields or bad values, or another type.
+    """
+    from locmap.errors import ConfigError
+
+    if noise is None:
+        return SensorNoise()
+    if isinstance(noise, SensorNoise):
+        return noise
+    if isinstance(noise, dict):
+        try:
+            return SensorNoise(**noise)
+        except TypeError as exc:
+            raise ConfigError(f"noise: {exc}") from None
+    raise ConfigError(f"noise: expected a SensorNoise or a table of its fields, got {noise!r}")
 
 
 @dataclass(eq=False)
@@ -211,6 +234,7 @@ class SensorLog:
 
     @property
     def n_steps(self) -> int:
+        """Number of steps N (rows of every per-step stream)."""
         return int(self.t.shape[0])
 
     def __len__(self) -> int:
@@ -361,15 +385,15 @@ _H5_NAMES = {
 _COMPRESS = {"compression": "gzip", "compression_opts": 4, "shuffle": True}
 
 
-def _put(group: h5py.Group, name: str, data: np.ndarray) -> None:
+def _put(group, name: str, data: np.ndarray) -> None:
     data = np.asarray(data)
     if data.size == 0 or data.ndim == 0:
-        group.create_dataset(name, data=data)
+        create_dataset(group, name, data)
         return
     chunks = None
     if data.ndim == 3:  # depth frames: one frame a chunk, so a reader can take a few
         chunks = (1, *data.shape[1:])
-    group.create_dataset(name, data=data, chunks=chunks or True, **_COMPRESS)
+    create_dataset(group, name, data, chunks=chunks or True, **_COMPRESS)
 
 
 def write_sensorlog(path: str | os.PathLike, log: SensorLog) -> Path:
@@ -380,7 +404,7 @@ def write_sensorlog(path: str | os.PathLike, log: SensorLog) -> Path:
     pathlib.Path
     """
     log.validate()
-    with atomic_path(path) as tmp, h5py.File(tmp, "w") as h5:
+    with write_h5(path) as h5:
         meta = h5.create_group("meta")
         meta.attrs["format_version"] = FORMAT_VERSION
         meta.attrs["world_id"] = log.world_id
@@ -421,19 +445,7 @@ def write_sensorlog(path: str | os.PathLike, log: SensorLog) -> Path:
     return Path(path)
 
 
-def _get(h5: h5py.File, key: str, path: Path) -> np.ndarray:
-    if key not in h5:
-        raise DatasetFormatError("missing dataset", path=path, field=f"/{key}")
-    obj = h5[key]
-    if not isinstance(obj, h5py.Dataset):
-        raise DatasetFormatError("expected a dataset, found a group", path=path, field=f"/{key}")
-    try:
-        return obj[()]
-    except (OSError, ValueError, KeyError) as exc:
-        raise DatasetFormatError(f"unreadable ({exc})", path=path, field=f"/{key}") from None
-
-
-def _json_attr(meta: h5py.Group, key: str, path: Path) -> dict:
+def _json_attr(meta, key: str, path: Path) -> dict:
     raw = meta.attrs.get(key, "{}")
     try:
         value = json.loads(raw)
@@ -461,15 +473,7 @@ def read_sensorlog(path: str | os.PathLike, *, frames: bool = True) -> SensorLog
         the dataset.
     """
     path = Path(path)
-    if not path.exists():
-        raise DatasetFormatError("no such file", path=path)
-    try:
-        h5 = h5py.File(path, "r")
-    except OSError as exc:
-        raise DatasetFormatError(
-            f"not a readable HDF5 file (truncated or corrupt?): {exc}", path=path
-        ) from None
-    with h5:
+    with open_h5(path) as h5:
         if "meta" not in h5:
             raise DatasetFormatError(
                 "missing group (not a locmap SensorLog?)", path=path, field="/meta"
@@ -492,22 +496,22 @@ def read_sensorlog(path: str | os.PathLike, *, frames: bool = True) -> SensorLog
             raise DatasetFormatError(
                 f"bad noise model: {exc}", path=path, field="/meta@noise"
             ) from None
-        t = _get(h5, "truth/t", path)
-        if not np.array_equal(t, _get(h5, "odom/t", path)):
+        t = read_dataset(h5, "truth/t", path)
+        if not np.array_equal(t, read_dataset(h5, "odom/t", path)):
             raise DatasetFormatError("differs from /truth/t", path=path, field="/odom/t")
         rssi = anchors = None
         if "rssi" in h5:
-            rssi = _get(h5, "rssi/values", path)
-            anchors = _get(h5, "rssi/anchors", path)
+            rssi = read_dataset(h5, "rssi/values", path)
+            anchors = read_dataset(h5, "rssi/anchors", path)
         survey_xy = survey_rssi = None
         if "survey" in h5:
-            survey_xy = _get(h5, "survey/xy", path)
-            survey_rssi = _get(h5, "survey/rssi", path)
+            survey_xy = read_dataset(h5, "survey/xy", path)
+            survey_rssi = read_dataset(h5, "survey/rssi", path)
         depth = None
         if "frames" in h5:
-            step = _get(h5, "frames/step", path)
+            step = read_dataset(h5, "frames/step", path)
             if frames:
-                data = _get(h5, "frames/depth", path)
+                data = read_dataset(h5, "frames/depth", path)
             else:
                 shape = h5["frames/depth"].shape if "frames/depth" in h5 else (0, 0, 0)
                 step = step[:0]
@@ -515,24 +519,24 @@ def read_sensorlog(path: str | os.PathLike, *, frames: bool = True) -> SensorLog
             depth = DepthFrames(
                 step=step,
                 depth_mm=data,
-                K=_get(h5, "frames/K", path),
-                T_base_cam=_get(h5, "frames/T_base_cam", path),
+                K=read_dataset(h5, "frames/K", path),
+                T_base_cam=read_dataset(h5, "frames/T_base_cam", path),
             )
         has_seed = bool(meta.attrs.get("has_seed", False))
         log = SensorLog.__new__(SensorLog)
         log.t = t
-        log.truth_xyz = _get(h5, "truth/xyz", path)
-        log.truth_quat_xyzw = _get(h5, "truth/quat_xyzw", path)
-        log.odom_delta = _get(h5, "odom/delta", path)
-        log.imu_rpy = _get(h5, "imu/rpy", path)
-        log.imu_gyro = _get(h5, "imu/gyro", path)
+        log.truth_xyz = read_dataset(h5, "truth/xyz", path)
+        log.truth_quat_xyzw = read_dataset(h5, "truth/quat_xyzw", path)
+        log.odom_delta = read_dataset(h5, "odom/delta", path)
+        log.imu_rpy = read_dataset(h5, "imu/rpy", path)
+        log.imu_gyro = read_dataset(h5, "imu/gyro", path)
         log.landmarks = LandmarkObservations(
-            step=_get(h5, "landmarks/step", path),
-            range_m=_get(h5, "landmarks/range", path),
-            bearing_rad=_get(h5, "landmarks/bearing", path),
-            id=_get(h5, "landmarks/id", path),
+            step=read_dataset(h5, "landmarks/step", path),
+            range_m=read_dataset(h5, "landmarks/range", path),
+            bearing_rad=read_dataset(h5, "landmarks/bearing", path),
+            id=read_dataset(h5, "landmarks/id", path),
         )
-        log.world_landmarks = _get(h5, "world/landmarks", path)
+        log.world_landmarks = read_dataset(h5, "world/landmarks", path)
         log.rssi_dbm = rssi
         log.rssi_anchors = anchors
         log.frames = depth

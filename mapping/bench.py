@@ -1,57 +1,56 @@
-"""Benchmarks of the mapping stack (``benchmarks/mapping.py``, ``locmap bench mapping``).
+"""Benchmarks of the mapping stack: the ``mapping`` benchmark (``locmap bench mapping``).
 
-Each function returns JSON-ready dicts. The speed benchmarks use synthetic input: depth
-frames ray-cast from :mod:`mapping.synthetic` over the synthetic loop world's terrain (plus
-Gaussian bumps off the path), and the lunar-v0-sized numbers are for a map of that size, not
-for the lunar world itself. :func:`bench_drift_sim` runs the simulator (a short
-lunar-small-v0 exploration) for the drift-to-map-error table.
+Each function returns JSON-ready dicts; :func:`bench_mapping` runs them (or some of them).
+The speed benchmarks use synthetic input: depth frames ray-cast from :mod:`mapping.synthetic`
+over the synthetic loop world's terrain (plus Gaussian bumps off the path), and the
+lunar-v0-sized numbers are for a map of that size, not for the lunar world itself.
+:func:`bench_drift_sim` runs the simulator (a short lunar-small-v0 exploration) for the
+drift-to-map-error table.
+
+- ``mapping_grid``: grid backend points/s of ``integrate_frame`` on 320 x 240 depth frames,
+  back-projection and the camera-to-world transform included (target >= 5 M points/s),
+  without and with the pose-uncertainty variance model.
+- ``mapping_octree``: octree backend (3 cm voxels) integration and Algorithm 2 read-out
+  points/s, numpy engine and the Open3D traversal.
+- ``mapping_octree_tile``: one Open3D submap of 1 M voxels (time, memory), projected to
+  lunar-v0 at 3 cm.
+- ``mapping_fill``: Algorithm 4 (fast) on a lunar-v0-sized map at 5 cm; the reference on a
+  100 x 100 crop, checked equal.
+- ``mapping_drift``: map RMSE against perturbed-truth drift on the synthetic loop terrain.
+- ``mapping_drift_sim``: the same on lunar-small-v0: a short kinematic exploration (the
+  quick exploration setting, first 4 lanes) simulated with ``locmap.sim.explore``,
+  perturbed truth at drift_xy_per_m 0, 0.01, 0.03, 0.1 (yaw a tenth), ATE RMSE and map
+  RMSE / bias / p95 / coverage against the world's truth height map.
+
+Every row carries ``peak_rss_mb``, the process's peak resident memory during its part.
 """
 
 from __future__ import annotations
 
 import math
-import resource
 import time
-from collections.abc import Iterator, Sequence
+from collections.abc import Sequence
 
 import numpy as np
 
+from locmap.bench import best_of, peak_rss_mb, reset_peak_rss
+
 __all__ = [
+    "PARTS",
     "bench_drift",
     "bench_drift_sim",
     "bench_fill",
     "bench_grid",
+    "bench_mapping",
     "bench_octree",
     "bench_octree_tile",
-    "peak_rss_mb",
-    "reset_peak_rss",
-    "run_all",
 ]
 
 #: lunar-v0 (DESIGN.md): 145.5 m x 126 m.
 LUNAR_V0_SIZE_M = (145.5, 126.0)
 
-
-def peak_rss_mb() -> float:
-    """Peak resident memory of this process (since the last :func:`reset_peak_rss`), MiB."""
-    try:
-        with open("/proc/self/status", encoding="ascii") as f:
-            for line in f:
-                if line.startswith("VmHWM:"):
-                    return int(line.split()[1]) / 1024.0
-    except OSError:
-        pass
-    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0  # KiB on Linux
-
-
-def reset_peak_rss() -> bool:
-    """Restart the peak-memory count (Linux >= 4.0); False where the system cannot."""
-    try:
-        with open("/proc/self/clear_refs", "w", encoding="ascii") as f:
-            f.write("5")
-        return True
-    except OSError:
-        return False
+#: The parts of :func:`bench_mapping`, in the order they run.
+PARTS = ("grid", "octree", "octree_tile", "fill", "drift", "drift_sim")
 
 
 def _frames(n: int, shape: tuple[int, int], seed: int = 0):
@@ -71,24 +70,9 @@ def _frames(n: int, shape: tuple[int, int], seed: int = 0):
     return out, K, T_bc
 
 
-def _time(fn, repeats: int = 3) -> tuple[float, float]:
-    """Best wall-clock and best process CPU seconds of ``repeats`` calls.
-
-    The CPU time is the steadier number on a shared machine (the hot paths are
-    single-threaded: no BLAS call in them).
-    """
-    wall = cpu = math.inf
-    for _ in range(repeats):
-        t0, c0 = time.perf_counter(), time.process_time()
-        fn()
-        wall = min(wall, time.perf_counter() - t0)
-        cpu = min(cpu, time.process_time() - c0)
-    return wall, cpu
-
-
 def bench_grid(n_frames: int = 20, shape: tuple[int, int] = (240, 320)) -> list[dict]:
     """Grid backend: points/s of ``integrate_frame`` (back-projection and transform included)."""
-    from mapping.build import HeightMapBuilder
+    from mapping.builder import HeightMapBuilder
 
     frames, K, T_bc = _frames(n_frames, shape)
     rows = []
@@ -101,7 +85,7 @@ def bench_grid(n_frames: int = 20, shape: tuple[int, int] = (240, 320)) -> list[
             return b
 
         b = run()
-        dt, cpu = _time(run)
+        dt, cpu = best_of(run, 3, cpu=True)
         n_pts = b.stats["points_in"] + b.stats["points_out_of_bounds"]
         rows.append(
             {
@@ -133,7 +117,7 @@ def bench_octree(
     A third run (numpy engine) has a ``small_budget_mb`` memory budget, below what the
     store needs: it spills submaps to disk; its row says whether the map is the same.
     """
-    from mapping.build import HeightMapBuilder
+    from mapping.builder import HeightMapBuilder
 
     frames, K, T_bc = _frames(n_frames, shape, seed=1)
     rows = []
@@ -400,8 +384,9 @@ def bench_drift_sim(
 ) -> list[dict]:
     """Map error against perturbed-truth drift on a simulated world (the study's first points).
 
-    A short kinematic exploration of ``world`` (``data/worlds/explore-quick.toml``, only its
-    first ``max_lanes`` lanes, no RSSI survey) gives the log; perturbed truth with
+    A short kinematic exploration of ``world`` (``explore_config``, by default the shipped
+    preset ``locmap.sim.explore_preset("quick")``, only its first ``max_lanes`` lanes, no RSSI
+    survey) gives the log; perturbed truth with
     ``drift_xy_per_m = level``, ``drift_yaw_per_m = level / 10`` and
     ``drift_yaw_per_rad = level`` (level 0 is the truth) places its depth frames; the map
     (5 cm, over the world's area, not filled) is scored against the world's truth height
@@ -411,21 +396,18 @@ def bench_drift_sim(
     map measured.
     """
     import dataclasses
-    from pathlib import Path
 
     from locmap.config import load_config
     from locmap.localization import make_localizer, run_localizer
     from locmap.metrics import ate
-    from locmap.sim.explore import ExploreConfig, explore
-    from locmap.sim.terrain import get_terrain
+    from locmap.sim import ExploreConfig, explore, explore_preset, get_terrain
     from mapping.build import MapConfig, build_map
     from mapping.metrics import map_error
 
     if explore_config is None:
-        explore_config = str(
-            Path(__file__).resolve().parent.parent / "data" / "worlds" / "explore-quick.toml"
-        )
-    cfg = load_config(explore_config, ExploreConfig)
+        cfg = explore_preset("quick")
+    else:
+        cfg = load_config(explore_config, ExploreConfig)
     cfg = dataclasses.replace(
         cfg, max_lanes=max_lanes, survey=dataclasses.replace(cfg.survey, enabled=False)
     )
@@ -497,8 +479,28 @@ def bench_drift_sim(
     return rows
 
 
-def run_all(*, quick: bool = False, only: Sequence[str] | None = None) -> Iterator[dict]:
-    """Every benchmark (or ``only`` those), smaller when ``quick``."""
+def bench_mapping(*, quick: bool = False, only: Sequence[str] | None = None) -> list[dict]:
+    """Every part of :data:`PARTS` (or ``only`` those), smaller when ``quick``.
+
+    Parameters
+    ----------
+    quick : bool
+        Small sizes (a smoke run): 4 grid frames, 2 octree frames, a 100k-voxel tile, a
+        20 m x 20 m fill, two drift levels with one seed, one lane of exploration.
+    only : sequence of str, optional
+        Parts to run (all by default).
+
+    Returns
+    -------
+    list of dict
+        The parts' rows in the order of :data:`PARTS`; each row's ``peak_rss_mb`` is its own
+        part's peak (where the system can reset the count).
+    """
+    from locmap.errors import ConfigError
+
+    bad = sorted(set(only or ()) - set(PARTS))
+    if bad:
+        raise ConfigError(f"mapping benchmark: unknown part(s) {bad}; choose from {list(PARTS)}")
     parts = {
         "grid": lambda: bench_grid(n_frames=4 if quick else 20),
         "octree": lambda: bench_octree(n_frames=2 if quick else 10),
@@ -515,8 +517,10 @@ def run_all(*, quick: bool = False, only: Sequence[str] | None = None) -> Iterat
             else bench_drift_sim()
         ),
     }
-    for name, fn in parts.items():
+    rows: list[dict] = []
+    for name in PARTS:
         if only and name not in only:
             continue
         reset_peak_rss()  # each row's peak_rss_mb is its own part's
-        yield from fn()
+        rows += parts[name]()
+    return rows

@@ -12,7 +12,7 @@ __all__ = ["configure_bench_mapping", "configure_map"]
 
 
 def configure_map(parser: argparse.ArgumentParser):
-    """build a height map from a SensorLog's depth frames and a localizer's poses"""
+    """Build a height map from a SensorLog's depth frames and a localizer's poses"""  # noqa: D400 (the CLI help line)
     parser.description = (
         "Build a height map from the depth frames of a SensorLog, placed with the poses of a "
         "localizer (run here) or of a TUM trajectory. Prints coverage, points in and out of "
@@ -188,7 +188,7 @@ def _cmd_map(args: argparse.Namespace) -> int:
 
 
 def configure_bench_mapping(parser: argparse.ArgumentParser):
-    """time the mapping backends, hole filling and map error against drift (JSON lines)"""
+    """Add the options of ``locmap bench mapping``; return its handler."""
     parser.description = (
         "Benchmarks of the mapping stack, one JSON object per line: grid and octree points/s "
         "(transform included), hole filling on a lunar-v0-sized map at 5 cm, peak memory, "
@@ -206,8 +206,8 @@ def configure_bench_mapping(parser: argparse.ArgumentParser):
 
 
 def _cmd_bench(args: argparse.Namespace) -> int:
-    from mapping.bench import run_all
+    from mapping.bench import bench_mapping
 
-    for row in run_all(quick=args.quick, only=args.only):
+    for row in bench_mapping(quick=args.quick, only=args.only):
         print(json.dumps(row), flush=True)
     return 0

@@ -367,6 +367,7 @@ class GridAccumulator:
 
     @property
     def origin_xy(self) -> tuple[float, float]:
+        """World ``x, y`` of the lower-left corner of cell (0, 0), in metres."""
         return (self.bounds[0], self.bounds[2])
 
     def _cell_coords(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

@@ -47,6 +47,7 @@ class MapError:
     n_region: int
 
     def as_dict(self) -> dict:
+        """The fields as a plain dict (for tables and JSON)."""
         return asdict(self)
 
 

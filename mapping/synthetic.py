@@ -10,12 +10,12 @@ first crossing, then bisection) and :func:`attach_frames` gives a
 from __future__ import annotations
 
 import dataclasses
-import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
 
+from locmap.camera import forward_mount, image_shape, intrinsics
 from locmap.errors import InputError
 from locmap.geometry import se3_from_xyz_quat
 from locmap.heightmap import HeightMap
@@ -24,7 +24,6 @@ from locmap.sensorlog import DepthFrames, SensorLog
 __all__ = [
     "AnalyticTerrain",
     "attach_frames",
-    "camera_intrinsics",
     "default_camera",
     "loop_terrain",
     "random_bumps",
@@ -54,6 +53,7 @@ class AnalyticTerrain:
     bumps: tuple[tuple[float, float, float, float], ...] = field(default_factory=tuple)
 
     def __call__(self, x, y):
+        """Heights at the points ``(x, y)`` (broadcast together), float64."""
         x = np.asarray(x, dtype=np.float64)
         y = np.asarray(y, dtype=np.float64)
         z = np.asarray(self.base(x, y), dtype=np.float64) + np.zeros(np.broadcast(x, y).shape)
@@ -107,12 +107,6 @@ def random_bumps(
     return tuple(out)
 
 
-def camera_intrinsics(width: int, height: int, hfov_deg: float) -> np.ndarray:
-    """A pinhole ``K`` (3, 3) with square pixels and the principal point at the centre."""
-    f = 0.5 * width / math.tan(math.radians(hfov_deg) / 2.0)
-    return np.array([[f, 0.0, width / 2.0], [0.0, f, height / 2.0], [0.0, 0.0, 1.0]])
-
-
 def default_camera(
     width: int = 160,
     height: int = 120,
@@ -123,23 +117,16 @@ def default_camera(
 ) -> tuple[np.ndarray, np.ndarray]:
     """An R200-like camera on the chassis front, looking forward and ``tilt_deg`` down.
 
+    The simulator's camera model (:mod:`locmap.camera`): square pixels, principal point
+    ``((W - 1) / 2, (H - 1) / 2)``.
+
     Returns
     -------
     K : (3, 3) float64
     T_base_cam : (4, 4) float64
         Optical frame (z forward, x right, y down) in the base frame (x forward, z up).
     """
-    K = camera_intrinsics(width, height, hfov_deg)
-    # optical axes in the base frame for a level, forward-looking camera
-    R0 = np.array([[0.0, 0.0, 1.0], [-1.0, 0.0, 0.0], [0.0, -1.0, 0.0]])
-    t = math.radians(tilt_deg)
-    Ry = np.array(
-        [[math.cos(t), 0.0, math.sin(t)], [0.0, 1.0, 0.0], [-math.sin(t), 0.0, math.cos(t)]]
-    )
-    T = np.eye(4)
-    T[:3, :3] = Ry @ R0
-    T[:3, 3] = mount_xyz
-    return K, T
+    return intrinsics(width, height, hfov_deg=hfov_deg), forward_mount(mount_xyz, tilt_deg)
 
 
 def render_depth(
@@ -232,7 +219,8 @@ def attach_frames(
     K, T_base_cam : array_like, optional
         Camera; default :func:`default_camera`.
     shape : (H, W), optional
-        Image size; default from ``K``'s principal point (``2 cx x 2 cy``).
+        Image size; default from ``K``'s principal point (``(2 cy + 1) x (2 cx + 1)``,
+        :func:`locmap.camera.image_shape`).
     max_depth, min_depth : float
         The camera's range (returns beyond are 0 = no return).
 
@@ -250,7 +238,7 @@ def attach_frames(
     K = np.asarray(K, dtype=np.float64)
     T_base_cam = np.asarray(T_base_cam, dtype=np.float64)
     if shape is None:
-        shape = (round(float(2 * K[1, 2])), round(float(2 * K[0, 2])))
+        shape = image_shape(K)
     steps = np.arange(0, log.n_steps, every)
     T_wb = se3_from_xyz_quat(log.truth_xyz[steps], log.truth_quat_xyzw[steps])
     frames = np.zeros((len(steps), *shape), np.uint16)

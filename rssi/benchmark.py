@@ -22,19 +22,42 @@ from __future__ import annotations
 
 import os
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
 from locmap.errors import ConfigError, InputError
 from rssi.datasets import RSSIDataset, read_dataset
+from rssi.methods import RSSI_METHODS, method_names
 
-__all__ = ["BenchConfig", "cell_split", "format_table", "run_benchmark"]
+__all__ = ["BenchConfig", "bench_methods", "cell_split", "format_table", "run_benchmark"]
 
-NETWORKS = ("bp", "elm", "fpg", "epfpg")
-REFERENCES = ("knn", "rf")
-ALL_METHODS = NETWORKS + REFERENCES
+
+def _bench_table() -> dict[str, str]:
+    """Benchmark name -> registered method, in the registry's order."""
+    return {RSSI_METHODS.metadata(m)["bench"]: m for m in method_names("bench")}
+
+
+def bench_methods() -> tuple[str, ...]:
+    """Names of the benchmarked methods (:data:`~rssi.methods.RSSI_METHODS`), in order."""
+    return tuple(_bench_table())
+
+
+def _meta(method: str) -> dict:
+    """Registry metadata of the benchmark's method ``method``."""
+    table = _bench_table()
+    if method not in table:
+        raise ConfigError(f"unknown method {method!r}")
+    return RSSI_METHODS.metadata(table[method])
+
+
+def _is_network(method: str) -> bool:
+    return _meta(method)["family"] == "network"
+
+
+def _networks() -> tuple[str, ...]:
+    return tuple(m for m in bench_methods() if _is_network(m))
 
 
 @dataclass
@@ -48,7 +71,7 @@ class BenchConfig:
     seed : int
         Fixes the folds and every estimator's random_state.
     methods : tuple of str
-        Subset of ``bp, elm, fpg, epfpg, knn, rf``.
+        Subset of :func:`bench_methods` (``bp, elm, fpg, epfpg, knn, rf``); default all.
     fill_dbm : float
         Replaces "not heard" before training.
     n_particles : int
@@ -70,7 +93,7 @@ class BenchConfig:
 
     folds: int = 10
     seed: int = 0
-    methods: tuple[str, ...] = ALL_METHODS
+    methods: tuple[str, ...] = field(default_factory=bench_methods)
     fill_dbm: float = -100.0
     n_particles: int = 200
     max_iter: int = 500
@@ -83,9 +106,11 @@ class BenchConfig:
     regression: bool = True
 
     def validate(self) -> None:
-        bad = [m for m in self.methods if m not in ALL_METHODS]
+        """Check the settings; raise ConfigError naming the bad one."""
+        known = bench_methods()
+        bad = [m for m in self.methods if m not in known]
         if bad or not self.methods:
-            raise ConfigError(f"methods: unknown {bad}; choose from {', '.join(ALL_METHODS)}")
+            raise ConfigError(f"methods: unknown {bad}; choose from {', '.join(known)}")
         for name in ("folds", "n_particles", "max_iter", "n_hidden", "elm_hidden", "bp_epochs"):
             v = getattr(self, name)
             if not isinstance(v, int) or v < (2 if name in ("folds", "n_particles") else 1):
@@ -99,42 +124,15 @@ class BenchConfig:
 
 
 def _make(method: str, task: str, cfg: BenchConfig, seed: int):
-    from sklearn.ensemble import RandomForestClassifier, RandomForestRegressor
+    """The unfitted estimator of ``method`` for ``task``, as its registry entry builds it."""
+    from locmap.registry import resolve_reference
 
-    from rssi.bp import BPClassifier, BPRegressor
-    from rssi.conventional import knn_fingerprinting
-    from rssi.elm import ELMClassifier, ELMRegressor
-    from rssi.epfpg import EPFPGClassifier, EPFPGRegressor
-    from rssi.psogsa import PSOGSAClassifier, PSOGSARegressor
-
+    meta = _meta(method)
     clf = task == "classification"
-    swarm = {
-        "n_hidden": cfg.n_hidden,
-        "n_particles": cfg.n_particles,
-        "max_iter": cfg.max_iter,
-        "random_state": seed,
-    }
-    if method == "bp":
-        cls = BPClassifier if clf else BPRegressor
-        return cls(hidden_layer_sizes=(cfg.n_hidden,), max_iter=cfg.bp_epochs, random_state=seed)
-    if method == "elm":
-        cls = ELMClassifier if clf else ELMRegressor
-        return cls(n_hidden=cfg.elm_hidden, alpha=1e-3, random_state=seed)
-    if method == "fpg":
-        return (PSOGSAClassifier if clf else PSOGSARegressor)(**swarm)
-    if method == "epfpg":
-        ep = {"n_particles": cfg.n_particles, "random_state": seed}
-        if cfg.epfpg_hidden is not None:
-            ep["n_hidden"] = cfg.epfpg_hidden
-        if cfg.epfpg_iter is not None:
-            ep["max_iter"] = cfg.epfpg_iter
-        return (EPFPGClassifier if clf else EPFPGRegressor)(**ep)
-    if method == "knn":
-        return knn_fingerprinting(5, classifier=clf)
-    if method == "rf":
-        cls = RandomForestClassifier if clf else RandomForestRegressor
-        return cls(n_estimators=cfg.rf_trees, random_state=seed, n_jobs=1)
-    raise ConfigError(f"unknown method {method!r}")
+    ref = meta["classifier" if clf else "regressor"]
+    if ref is None:
+        raise ConfigError(f"method {method!r} has no {task} estimator")
+    return resolve_reference(ref)(**meta["bench_params"](cfg, seed, clf))
 
 
 def cell_split(labels, seed: int) -> tuple[np.ndarray, np.ndarray]:
@@ -163,8 +161,9 @@ def _sq_euclid(pred: np.ndarray, true: np.ndarray) -> float:
 
 
 def _fit_score(est, method, task, X, y, tr, te):
+    network = _is_network(method)
     t0 = time.perf_counter()
-    if method in NETWORKS:
+    if network:
         est.fit(X[tr], y[tr], eval_set=(X[te], y[te]))
     else:
         est.fit(X[tr], y[tr])
@@ -175,7 +174,7 @@ def _fit_score(est, method, task, X, y, tr, te):
     else:
         score = _sq_euclid(pred, y[te])
     curves = None
-    if method in NETWORKS:
+    if network:
         curves = {
             "validation": np.asarray(est.validation_curve_, dtype=float),
             "train": np.asarray(est.train_curve_, dtype=float),
@@ -198,7 +197,7 @@ def _splits(task: str, y, folds: int, seed: int):
 
 
 def _evaluate(
-    ds_name, task, protocol, X, y, splits, cfg: BenchConfig, progress, curves_out
+    ds_name, task, protocol, X, y, splits, cfg: BenchConfig, disable, curves_out
 ) -> list[dict]:
     from tqdm import tqdm
 
@@ -209,7 +208,7 @@ def _evaluate(
     bar = tqdm(
         total=len(cfg.methods) * len(splits),
         desc=f"rssi {task} {protocol}",
-        disable=not progress,
+        disable=disable,
         leave=False,
     )
     for method in cfg.methods:
@@ -293,7 +292,7 @@ def _reach_bp_row(ds_name, task, protocol, have, curve_key, higher, target_name)
 
 def _convergence(ds_name, task, protocol, curves_out, out_dir: Path | None) -> tuple[list, list]:
     """Rows on reaching BP's final accuracy, and the convergence PNGs."""
-    key = {m: curves_out.get((task, protocol, m)) for m in NETWORKS}
+    key = {m: curves_out.get((task, protocol, m)) for m in _networks()}
     have = {m: c for m, c in key.items() if c}
     rows, figures = [], []
     if not have:
@@ -333,12 +332,10 @@ def _convergence(ds_name, task, protocol, curves_out, out_dir: Path | None) -> t
     return rows, figures
 
 
-_LABELS = {"bp": "BP", "elm": "ELM", "fpg": "FPG (PSO-GSA)", "epfpg": "EP-FPG"}
-
-
 def _plot_convergence(ds_name, task, protocol, have, mean, evals, out_dir: Path) -> list[str]:
     from locmap.plots import new_figure, save_figure
 
+    labels = {m: _meta(m)["label"] for m in have}
     ylabel = "test accuracy" if task == "classification" else "test mean sq. Euclidean error"
     stem = f"{ds_name}_{task}_{protocol}".replace("/", "_")
     paths = []
@@ -347,8 +344,8 @@ def _plot_convergence(ds_name, task, protocol, have, mean, evals, out_dir: Path)
     for m, curve in mean.items():
         it = np.arange(1, curve.size + 1)
         style = {"marker": "o"} if curve.size == 1 else {}
-        ax1.plot(it, curve, label=_LABELS[m], **style)
-        ax2.plot(evals[m], curve, label=_LABELS[m], **style)
+        ax1.plot(it, curve, label=labels[m], **style)
+        ax2.plot(evals[m], curve, label=labels[m], **style)
     if "bp" in mean:
         for ax in (ax1, ax2):
             ax.axhline(mean["bp"][-1], color="0.5", ls=":", lw=1, label="BP final")
@@ -367,7 +364,7 @@ def _plot_convergence(ds_name, task, protocol, have, mean, evals, out_dir: Path)
         fig = new_figure((7.0, 4.5))
         ax = fig.add_subplot(1, 1, 1)
         for m, c in swarm.items():
-            ax.plot(_mean_curve(c, "n_evals"), _mean_curve(c, "loss"), label=_LABELS[m])
+            ax.plot(_mean_curve(c, "n_evals"), _mean_curve(c, "loss"), label=labels[m])
         ax.set_xscale("log")
         ax.set_yscale("log")
         ax.set_xlabel("fitness evaluations")
@@ -399,18 +396,16 @@ def run_benchmark(
     out_dir : path, optional
         Where the convergence PNGs go (none written without it).
     progress : bool, optional
-        tqdm bars; by default only when stderr is a terminal.
+        tqdm bars; by default only when stderr is a terminal (tqdm's ``disable=None``).
 
     Returns
     -------
     dict
         ``rows`` (list of JSON-ready dicts), ``figures`` (PNG paths), ``dataset`` (name).
     """
-    import sys
-
     cfg = config or BenchConfig()
     cfg.validate()
-    show = sys.stderr.isatty() if progress is None else bool(progress)
+    disable = None if progress is None else not progress
     ds = data if isinstance(data, RSSIDataset) else read_dataset(data, format or "")
     name = (
         Path(ds.source).stem
@@ -437,7 +432,7 @@ def run_benchmark(
     y = ds.labels
     rows += _evaluate(
         name, "classification", f"stratified-{cfg.folds}-fold", X, y,
-        _splits("classification", y, cfg.folds, cfg.seed), cfg, show, curves,
+        _splits("classification", y, cfg.folds, cfg.seed), cfg, disable, curves,
     )  # fmt: skip
     r, f = _convergence(name, "classification", f"stratified-{cfg.folds}-fold", curves, out)
     rows += r
@@ -447,7 +442,7 @@ def run_benchmark(
             (f"{cfg.folds}-fold", _splits("regression", ds.xy, cfg.folds, cfg.seed)),
             ("cell-50/50", [cell_split(ds.labels, cfg.seed)]),
         ):
-            rows += _evaluate(name, "regression", protocol, X, ds.xy, splits, cfg, show, curves)
+            rows += _evaluate(name, "regression", protocol, X, ds.xy, splits, cfg, disable, curves)
             r, f = _convergence(name, "regression", protocol, curves, out)
             rows += r
             figures += f

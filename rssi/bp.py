@@ -178,10 +178,10 @@ _BP_DOC = """
 """
 
 
-class BPClassifier(ProbaMixin, ClassifierMixin, _BPBase):
+class BPClassifier(ProbaMixin, ClassifierMixin, _BPBase):  # noqa: D101 (__doc__ is assembled below)
     __doc__ = "Network classifier trained by back-propagation (scikit-learn MLP).\n" + _BP_DOC
     _default_loss = "cross_entropy"
 
 
-class BPRegressor(RegressorMixin, _BPBase):
+class BPRegressor(RegressorMixin, _BPBase):  # noqa: D101 (__doc__ is assembled below)
     __doc__ = "Network regressor trained by back-propagation (scikit-learn MLP).\n" + _BP_DOC

@@ -8,22 +8,26 @@ __all__ = ["configure_bench_rssi"]
 
 
 def configure_bench_rssi(parser: argparse.ArgumentParser):
-    """score BP, ELM, FPG, EP-FPG, kNN and random forest on an RSSI data set (JSON lines)"""
+    """Add the options of ``locmap bench rssi``; return its handler."""
     parser.description = (
         "Score BP, ELM, FPG (PSO-GSA), EP-FPG, kNN and random forest on an RSSI fingerprint "
         "file: stratified k-fold accuracy, regression error in grid cells (BLE: k-fold and a "
         "50/50 split within each location cell), training times, and convergence curves "
-        "(PNG). Prints one JSON object per line, then a table. Example: locmap bench rssi "
-        "--data ../shared/datasets/wifi_localization.txt --format uci-wifi --out results/rssi"
+        "(PNG). Prints one JSON object per line, then a table. Without --data: the standard "
+        "benchmark (the UCI Wi-Fi file from $LOCMAP_DATASETS or ../shared/datasets if "
+        "present, a synthetic BLE set, and a line checking the targets). Example: locmap "
+        "bench rssi --data ../shared/datasets/wifi_localization.txt --format uci-wifi "
+        "--out results/rssi"
     )
-    parser.add_argument("--data", required=True, help="data file")
-    parser.add_argument("--format", required=True, choices=("uci-wifi", "ble"), help="file format")
+    parser.add_argument("--data", help="data file (default: the standard benchmark)")
+    parser.add_argument(
+        "--format", choices=("uci-wifi", "ble"), help="file format (needed with --data)"
+    )
     parser.add_argument("--out", help="folder for the PNGs, the JSON lines and the table")
     parser.add_argument("--folds", type=int, default=10, help="k of the k-fold CV (10)")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument(
         "--methods",
-        default="bp,elm,fpg,epfpg,knn,rf",
         help="comma-separated subset of bp,elm,fpg,epfpg,knn,rf (default: all)",
     )
     parser.add_argument("--particles", type=int, default=200, help="FPG/EP-FPG swarm size")
@@ -42,6 +46,11 @@ def configure_bench_rssi(parser: argparse.ArgumentParser):
     parser.add_argument("--trees", type=int, default=200, help="random forest trees")
     parser.add_argument("--fill-dbm", type=float, default=-100.0, help="value for 'not heard'")
     parser.add_argument("--no-regression", action="store_true", help="classification only")
+    parser.add_argument(
+        "--quick",
+        action="store_true",
+        help="smoke sizes (3 folds, small swarms and forests) where no size is given",
+    )
     parser.add_argument("--no-table", action="store_true", help="JSON lines only")
     return _run
 
@@ -49,13 +58,18 @@ def configure_bench_rssi(parser: argparse.ArgumentParser):
 def _run(args: argparse.Namespace) -> int:
     import json
 
+    from locmap.errors import ConfigError
+    from rssi.bench import bench_rssi, quick_config
     from rssi.benchmark import BenchConfig, format_table, run_benchmark
 
     defaults = BenchConfig()
+    methods = defaults.methods
+    if args.methods is not None:
+        methods = tuple(m.strip() for m in args.methods.split(",") if m.strip())
     cfg = BenchConfig(
         folds=args.folds,
         seed=args.seed,
-        methods=tuple(m.strip() for m in args.methods.split(",") if m.strip()),
+        methods=methods,
         fill_dbm=args.fill_dbm,
         n_particles=args.particles,
         max_iter=defaults.max_iter if args.iterations is None else args.iterations,
@@ -67,12 +81,21 @@ def _run(args: argparse.Namespace) -> int:
         rf_trees=args.trees,
         regression=not args.no_regression,
     )
-    result = run_benchmark(args.data, args.format, config=cfg, out_dir=args.out)
-    for row in result["rows"]:
+    if args.quick:
+        cfg = quick_config(cfg)
+    figures: list[str] = []
+    if args.data is None:
+        rows = bench_rssi(config=cfg, out_dir=args.out)
+    elif args.format is None:
+        raise ConfigError("--data needs --format (uci-wifi or ble)")
+    else:
+        result = run_benchmark(args.data, args.format, config=cfg, out_dir=args.out)
+        rows, figures = result["rows"], result["figures"]
+    for row in rows:
         print(json.dumps(row), flush=True)
     if not args.no_table:
         print()
-        print(format_table(result["rows"]))
-        if result["figures"]:
-            print("\nfigures: " + ", ".join(result["figures"]))
+        print(format_table(rows))
+        if figures:
+            print("\nfigures: " + ", ".join(figures))
     return 0

@@ -220,9 +220,9 @@ _EP_DOC = (
 )
 
 
-class EPFPGClassifier(ProbaMixin, ClassifierMixin, _EPFPGBase):
+class EPFPGClassifier(ProbaMixin, ClassifierMixin, _EPFPGBase):  # noqa: D101 (__doc__ is assembled below)
     __doc__ = "EP-FPG network classifier: PSO-GSA seeded with ELM solutions.\n" + _EP_DOC
 
 
-class EPFPGRegressor(RegressorMixin, _EPFPGBase):
+class EPFPGRegressor(RegressorMixin, _EPFPGBase):  # noqa: D101 (__doc__ is assembled below)
     __doc__ = "EP-FPG network regressor: PSO-GSA seeded with ELM solutions.\n" + _EP_DOC

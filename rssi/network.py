@@ -36,6 +36,7 @@ from sklearn.utils.validation import check_is_fitted, validate_data
 
 from locmap._io import atomic_path
 from locmap.errors import ConfigError, DatasetFormatError
+from rssi.methods import network_class
 
 __all__ = [
     "ACTIVATIONS",
@@ -433,25 +434,6 @@ class ProbaMixin:
 # model files: .npz of arrays plus a JSON header; loading never unpickles
 
 
-def _estimator_classes() -> dict[str, type]:
-    from rssi.bp import BPClassifier, BPRegressor
-    from rssi.elm import ELMClassifier, ELMRegressor
-    from rssi.epfpg import EPFPGClassifier, EPFPGRegressor
-    from rssi.psogsa import PSOGSAClassifier, PSOGSARegressor
-
-    classes = (
-        BPClassifier,
-        BPRegressor,
-        ELMClassifier,
-        ELMRegressor,
-        PSOGSAClassifier,
-        PSOGSARegressor,
-        EPFPGClassifier,
-        EPFPGRegressor,
-    )
-    return {c.__name__: c for c in classes}
-
-
 def _json_param(value):
     if isinstance(value, (np.integer, np.floating)):
         return value.item()
@@ -511,17 +493,20 @@ def save_estimator(est: NetworkEstimator, path: str | os.PathLike, **extra) -> P
 
 
 def estimator_from_arrays(header: dict, arrays, path=None) -> NetworkEstimator:
-    """Rebuild a fitted estimator from :func:`estimator_arrays`' output."""
-    classes = _estimator_classes()
+    """Rebuild a fitted estimator from :func:`estimator_arrays`' output.
+
+    The class is looked up among the network methods of :data:`~rssi.methods.RSSI_METHODS`.
+    """
     name = header.get("class")
-    if name not in classes:
+    cls = network_class(name)
+    if cls is None:
         raise DatasetFormatError(f"unknown estimator class {name!r}", path=path, field="header")
     params = dict(header.get("params", {}))
     for k in ("hidden_layer_sizes",):
         if isinstance(params.get(k), list):
             params[k] = tuple(params[k])
     try:
-        est = classes[name](**params)
+        est = cls(**params)
         layout = Layout(tuple(header["sizes"]))
         theta = np.asarray(arrays["theta"], dtype=np.float64)
         est._set_network(layout, theta)

@@ -442,14 +442,14 @@ _PARAMS_DOC = """
 """
 
 
-class PSOGSAClassifier(ProbaMixin, ClassifierMixin, _PSOGSABase):
+class PSOGSAClassifier(ProbaMixin, ClassifierMixin, _PSOGSABase):  # noqa: D101 (__doc__ is assembled below)
     __doc__ = (
         "Network classifier trained by PSO-GSA (FPG) on the MSE against one-hot targets.\n"
         + _PARAMS_DOC
     )
 
 
-class PSOGSARegressor(RegressorMixin, _PSOGSABase):
+class PSOGSARegressor(RegressorMixin, _PSOGSABase):  # noqa: D101 (__doc__ is assembled below)
     __doc__ = (
         "Network regressor trained by PSO-GSA (FPG) on the MSE of standardised targets.\n"
         + _PARAMS_DOC

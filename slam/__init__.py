@@ -16,48 +16,35 @@ Submodules load on first use; gtsam only when an ``isam2`` localizer is built.
 
 from __future__ import annotations
 
-import importlib
+from locmap._lazy import lazy_exports
 
-# public name -> submodule. Loaded on first access, so that ``slam.cli`` (imported by every
-# ``locmap`` command to build its parser) stays cheap.
-_EXPORTS = {
-    "DEFAULT_GATE": "association",
-    "DEFAULT_NEW_THRESHOLD": "association",
-    "DISCARD": "association",
-    "NEW": "association",
-    "chi2_gate": "association",
-    "jcbb": "association",
-    "mahalanobis_sq": "association",
-    "nearest_neighbor": "association",
-    "EKFSlam": "ekf",
-    "MapErrors": "evaluate",
-    "landmark_errors": "evaluate",
-    "observed_landmarks": "evaluate",
-    "score_run": "evaluate",
-    "FastSLAM1": "fastslam",
-    "FastSLAM2": "fastslam",
-    "effective_sample_size": "fastslam",
-    "systematic_resample": "fastslam",
-    "ISAM2Slam": "isam",
-    "inverse_observation": "models",
-    "motion_model": "models",
-    "observation_model": "models",
-    "large_loop_log": "scenarios",
-    "pythonrobotics_log": "scenarios",
-    "pythonrobotics_noise": "scenarios",
-}
-
-__all__ = sorted(_EXPORTS)
-
-
-def __getattr__(name: str):
-    module = _EXPORTS.get(name)
-    if module is None:
-        raise AttributeError(f"module 'slam' has no attribute {name!r}")
-    value = getattr(importlib.import_module(f"slam.{module}"), name)
-    globals()[name] = value
-    return value
-
-
-def __dir__() -> list[str]:
-    return sorted([*globals(), *_EXPORTS])
+# public name -> submodule, loaded on first access (so that the CLI provider stays cheap)
+__getattr__, __dir__, __all__ = lazy_exports(
+    __name__,
+    {
+        "DEFAULT_GATE": "association",
+        "DEFAULT_NEW_THRESHOLD": "association",
+        "DISCARD": "association",
+        "NEW": "association",
+        "chi2_gate": "association",
+        "jcbb": "association",
+        "mahalanobis_sq": "association",
+        "nearest_neighbor": "association",
+        "EKFSlam": "ekf",
+        "MapErrors": "evaluate",
+        "landmark_errors": "evaluate",
+        "observed_landmarks": "evaluate",
+        "score_run": "evaluate",
+        "FastSLAM1": "fastslam",
+        "FastSLAM2": "fastslam",
+        "effective_sample_size": "fastslam",
+        "systematic_resample": "fastslam",
+        "ISAM2Slam": "isam",
+        "inverse_observation": "models",
+        "motion_model": "models",
+        "observation_model": "models",
+        "large_loop_log": "scenarios",
+        "pythonrobotics_log": "scenarios",
+        "pythonrobotics_noise": "scenarios",
+    },
+)

@@ -1,7 +1,8 @@
 """The SLAM benchmarks: accuracy over Monte Carlo runs, and cost per update and per step.
 
-Each function returns rows (dicts, JSON-friendly); ``locmap bench slam`` and
-``benchmarks/slam.py`` print them as JSON lines and a table. Times are wall-clock
+Each function returns rows (dicts, JSON-friendly); :func:`bench_slam` (registered as the
+``slam`` benchmark: ``locmap bench slam``) runs the selected ones and ``locmap bench slam``
+prints them as JSON lines and a table per benchmark. Times are wall-clock
 (``*_ms``) and, where it matters, CPU time of this process (``*_cpu_ms``): on a shared,
 loaded machine a wall-clock median includes the time the scheduler gave to others.
 
@@ -17,10 +18,14 @@ loaded machine a wall-clock median includes the time the scheduler gave to other
 
 from __future__ import annotations
 
+import os
 import time
+from collections.abc import Sequence
 
 import numpy as np
 
+from locmap.bench import best_of
+from locmap.errors import ConfigError
 from locmap.localization import LogStep, PoseEstimate, initial_estimate, iter_steps
 from locmap.metrics import chi2_bounds
 from locmap.parallel import map_tasks, spawn_seeds
@@ -35,11 +40,14 @@ __all__ = [
     "bench_fastslam_scaling",
     "bench_isam2",
     "bench_log",
-    "run_all",
+    "bench_slam",
 ]
 
 #: Localizers the accuracy benchmark compares.
 SLAM_LOCALIZERS = ("dead-reckoning", "ekf-slam", "fastslam1", "fastslam2", "isam2")
+
+#: The benchmark groups of :func:`bench_slam`.
+GROUPS = ("accuracy", "ekf", "fastslam", "isam2")
 
 
 def _make(name: str, noise: SensorNoise, association: str):
@@ -176,15 +184,6 @@ def bench_log(log: SensorLog, *, seed: int = 0, localizers=SLAM_LOCALIZERS) -> l
         row.update(_score(log, name, association, seed, true_lm))
         rows.append(row)
     return rows
-
-
-def _best_ms(fn, repeats: int) -> float:
-    times = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - t0)
-    return 1e3 * float(np.median(times))
 
 
 def _landmark_field(k: int, seed: int):
@@ -346,7 +345,7 @@ def _filterpy_update_ms(state, lms, noise: SensorNoise, repeats: int) -> float:
     from threadpoolctl import threadpool_limits
 
     with threadpool_limits(limits=1, user_api="blas"):
-        return _best_ms(one, repeats)
+        return 1e3 * best_of(one, repeats, statistic="median")
 
 
 def bench_fastslam_scaling(
@@ -457,24 +456,84 @@ def bench_isam2(
     return rows
 
 
-def run_all(
+def bench_slam(
     *,
+    quick: bool = False,
+    what: Sequence[str] | None = None,
     runs: int = 50,
     seed: int = 0,
     workers: int = 1,
-    what=("accuracy", "ekf", "fastslam", "isam2"),
-    log: SensorLog | None = None,
+    log: SensorLog | str | os.PathLike | None = None,
     progress: bool | None = None,
-):
-    """Yield the rows of the selected benchmarks, in order (one group at a time)."""
+) -> list[dict]:
+    """The selected SLAM benchmarks, in order (the ``slam`` benchmark).
+
+    Parameters
+    ----------
+    quick : bool
+        Small sizes (a smoke test, not the reported figures): at most 2 Monte Carlo runs with
+        known association (dead reckoning and EKF-SLAM), 10 and 50 EKF landmarks, 20 FastSLAM
+        particles and landmarks, a 60-step iSAM2 log.
+    what : sequence of str, optional
+        Groups of :data:`GROUPS` (all by default).
+    runs : int
+        Monte Carlo runs of the accuracy benchmark.
+    seed : int
+    workers : int
+        Processes for the Monte Carlo runs.
+    log : SensorLog or path, optional
+        Also score every SLAM localizer on this log (rows first).
+    progress : bool, optional
+        Progress bar of the Monte Carlo runs (off when stderr is not a terminal).
+
+    Returns
+    -------
+    list of dict
+        ``slam_log`` (with ``log``), ``isam2_steps``, ``ekf_scaling``, ``ekf_large_log``,
+        ``fastslam_scaling`` and ``slam_accuracy`` rows, in that order.
+
+    Raises
+    ------
+    ConfigError
+        ``runs`` or ``workers`` below 1, or an unknown group.
+    """
+    if runs < 1:
+        raise ConfigError(f"--runs must be >= 1, got {runs}")
+    if workers < 1:
+        raise ConfigError(f"--workers must be >= 1, got {workers}")
+    what = tuple(what or GROUPS)
+    bad = sorted(set(what) - set(GROUPS))
+    if bad:
+        raise ConfigError(f"slam benchmark: unknown group(s) {bad}; choose from {list(GROUPS)}")
+    if log is not None and not isinstance(log, SensorLog):
+        from locmap.sensorlog import read_sensorlog
+
+        log = read_sensorlog(log, frames=False)
+    rows: list[dict] = []
     if log is not None:
-        yield from bench_log(log, seed=seed)
-    if "isam2" in what:
-        yield from bench_isam2(seed=seed)
-    if "ekf" in what:
-        yield from bench_ekf_scaling(seed=seed)
-        yield from bench_ekf_large_log(seed=seed)
-    if "fastslam" in what:
-        yield from bench_fastslam_scaling(seed=seed)
-    if "accuracy" in what:
-        yield from bench_accuracy(runs, seed=seed, workers=workers, progress=progress)
+        rows += bench_log(log, seed=seed)
+    if quick:
+        if "isam2" in what:
+            rows += bench_isam2(seed=seed, n_steps=60, n_landmarks=20)
+        if "ekf" in what:
+            rows += bench_ekf_scaling((10, 50), seed=seed)
+        if "fastslam" in what:
+            rows += bench_fastslam_scaling((20,), (20,), seed=seed, n_steps=3)
+        if "accuracy" in what:
+            rows += bench_accuracy(
+                min(runs, 2),
+                seed=seed,
+                associations=("known",),
+                localizers=("dead-reckoning", "ekf-slam"),
+            )
+    else:
+        if "isam2" in what:
+            rows += bench_isam2(seed=seed)
+        if "ekf" in what:
+            rows += bench_ekf_scaling(seed=seed)
+            rows += bench_ekf_large_log(seed=seed)
+        if "fastslam" in what:
+            rows += bench_fastslam_scaling(seed=seed)
+        if "accuracy" in what:
+            rows += bench_accuracy(runs, seed=seed, workers=workers, progress=progress)
+    return rows

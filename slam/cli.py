@@ -6,11 +6,12 @@ import argparse
 
 __all__ = ["configure_bench_slam"]
 
+# the groups of slam.bench.GROUPS (not imported: this module must stay cheap to import)
 _GROUPS = ("accuracy", "ekf", "fastslam", "isam2")
 
 
 def configure_bench_slam(parser: argparse.ArgumentParser):
-    """SLAM benchmarks: accuracy (Monte Carlo), EKF / FastSLAM scaling, iSAM2 step cost."""
+    """Add the options of ``locmap bench slam``; return its handler."""
     parser.description = (
         "SLAM benchmarks, one JSON object per line, then a table per benchmark. "
         "accuracy: ATE / RPE / landmark error / spurious landmarks / NEES over Monte Carlo runs "
@@ -36,63 +37,24 @@ def configure_bench_slam(parser: argparse.ArgumentParser):
 
 
 def _run(args: argparse.Namespace) -> int:
-    import json
+    from itertools import groupby
 
-    from locmap.errors import ConfigError
-    from locmap.pipeline import format_table
-    from slam import bench
+    from locmap.bench import format_table, json_line
+    from slam.bench import bench_slam
 
-    if args.runs < 1:
-        raise ConfigError(f"--runs must be >= 1, got {args.runs}")
-    if args.workers < 1:
-        raise ConfigError(f"--workers must be >= 1, got {args.workers}")
-    what = tuple(args.what or _GROUPS)
-    log = None
-    if args.log:
-        from locmap.sensorlog import read_sensorlog
-
-        log = read_sensorlog(args.log, frames=False)
-    groups: list[list[dict]] = []
-    if log is not None:
-        groups.append(bench.bench_log(log, seed=args.seed))
-    if args.quick:
-        runs = min(args.runs, 2)
-        if "isam2" in what:
-            groups.append(bench.bench_isam2(seed=args.seed, n_steps=60, n_landmarks=20))
-        if "ekf" in what:
-            groups.append(bench.bench_ekf_scaling((10, 50), seed=args.seed))
-        if "fastslam" in what:
-            groups.append(bench.bench_fastslam_scaling((20,), (20,), seed=args.seed, n_steps=3))
-        if "accuracy" in what:
-            groups.append(
-                bench.bench_accuracy(
-                    runs,
-                    seed=args.seed,
-                    associations=("known",),
-                    localizers=("dead-reckoning", "ekf-slam"),
-                )
-            )
-    else:
-        if "isam2" in what:
-            groups.append(bench.bench_isam2(seed=args.seed))
-        if "ekf" in what:
-            groups.append(bench.bench_ekf_scaling(seed=args.seed))
-            groups.append(bench.bench_ekf_large_log(seed=args.seed))
-        if "fastslam" in what:
-            groups.append(bench.bench_fastslam_scaling(seed=args.seed))
-        if "accuracy" in what:
-            groups.append(bench.bench_accuracy(args.runs, seed=args.seed, workers=args.workers))
-    for rows in groups:
-        for row in rows:
-            print(json.dumps(_json_safe(row)), flush=True)
+    rows = bench_slam(
+        quick=args.quick,
+        what=args.what,
+        runs=args.runs,
+        seed=args.seed,
+        workers=args.workers,
+        log=args.log,
+    )
+    for row in rows:
+        print(json_line(row), flush=True)
     if not args.no_table:
-        for rows in groups:
-            if rows:
-                print()
-                print(format_table([{k: v for k, v in r.items() if k != "bench"} for r in rows]))
+        # one table per benchmark: each group's rows share their "bench"
+        for _, group in groupby(rows, key=lambda r: r["bench"]):
+            print()
+            print(format_table([{k: v for k, v in r.items() if k != "bench"} for r in group]))
     return 0
-
-
-def _json_safe(row: dict) -> dict:
-    """NaN (no value, e.g. no landmark map for dead reckoning) as null: strict JSON."""
-    return {k: (None if isinstance(v, float) and v != v else v) for k, v in row.items()}

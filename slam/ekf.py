@@ -24,7 +24,7 @@ from scipy.linalg import blas
 from locmap.errors import InputError
 from locmap.geometry import wrap_angle
 from locmap.localization import LogStep, PoseEstimate, register
-from locmap.sensorlog import SensorNoise
+from locmap.sensorlog import SensorNoise, as_noise
 from slam.association import (
     DEFAULT_GATE,
     DEFAULT_NEW_THRESHOLD,
@@ -38,7 +38,6 @@ from slam.association import (
     nearest_neighbor,
 )
 from slam.models import (
-    as_noise,
     check_step,
     inverse_observation,
     measurement_cov,
@@ -153,6 +152,7 @@ class EKFSlam:
 
     @property
     def n_landmarks(self) -> int:
+        """Landmarks in the state."""
         return (self._x.size - 3) // 2
 
     @property
@@ -314,4 +314,4 @@ class EKFSlam:
         self.add_landmarks(z[new], np.full(new.size, -1))
 
 
-register(EKFSlam.name, EKFSlam)
+register(EKFSlam.name, EKFSlam, family="slam")

@@ -25,7 +25,7 @@ import numpy as np
 from locmap.errors import ConfigError, InputError
 from locmap.geometry import wrap_angle
 from locmap.localization import LogStep, PoseEstimate, register
-from locmap.sensorlog import SensorNoise
+from locmap.sensorlog import SensorNoise, as_noise
 from slam.association import (
     DEFAULT_GATE,
     DEFAULT_NEW_THRESHOLD,
@@ -37,7 +37,6 @@ from slam.association import (
     nearest_neighbor,
 )
 from slam.models import (
-    as_noise,
     check_step,
     inverse_observation,
     measurement_cov,
@@ -88,8 +87,11 @@ def _inv2(S: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 
 def _wrap(a: np.ndarray) -> np.ndarray:
-    """Angles to [-pi, pi): one np.mod, for the hot loops (geometry.wrap_angle also folds the
-    rounding case that lands exactly on +pi; an innovation there is gated out anyway)."""
+    """Angles to [-pi, pi): one np.mod, for the hot loops.
+
+    geometry.wrap_angle also folds the rounding case that lands exactly on +pi; an
+    innovation there is gated out anyway.
+    """
     return np.mod(a + np.pi, 2.0 * np.pi) - np.pi
 
 
@@ -603,5 +605,5 @@ class FastSLAM2(_FastSLAM):
         self._poses = poses
 
 
-register(FastSLAM1.name, FastSLAM1)
-register(FastSLAM2.name, FastSLAM2)
+register(FastSLAM1.name, FastSLAM1, family="slam")
+register(FastSLAM2.name, FastSLAM2, family="slam")

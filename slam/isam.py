@@ -18,7 +18,7 @@ import numpy as np
 
 from locmap.errors import ConfigError, InputError
 from locmap.localization import LogStep, PoseEstimate, register
-from locmap.sensorlog import SensorNoise
+from locmap.sensorlog import SensorNoise, as_noise
 from locmap.trajectory import Trajectory
 from slam.association import (
     DEFAULT_GATE,
@@ -33,7 +33,7 @@ from slam.association import (
     jcbb,
     nearest_neighbor,
 )
-from slam.models import as_noise, check_step, inverse_observation, measurement_cov, motion_model
+from slam.models import check_step, inverse_observation, measurement_cov, motion_model
 
 __all__ = ["ISAM2Slam", "body_to_world_cov"]
 
@@ -316,4 +316,4 @@ class ISAM2Slam:
         return assign
 
 
-register(ISAM2Slam.name, ISAM2Slam)
+register(ISAM2Slam.name, ISAM2Slam, family="slam")

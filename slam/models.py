@@ -20,7 +20,6 @@ from locmap.localization import LogStep
 from locmap.sensorlog import SensorNoise
 
 __all__ = [
-    "as_noise",
     "check_step",
     "inverse_observation",
     "measurement_cov",
@@ -151,20 +150,6 @@ def inverse_observation(pose, z):
     G_z[..., 1, 0] = s
     G_z[..., 1, 1] = r * c
     return lm, G_x, G_z
-
-
-def as_noise(noise) -> SensorNoise:
-    """A :class:`SensorNoise` from None (the defaults), a SensorNoise or a TOML table."""
-    if noise is None:
-        return SensorNoise()
-    if isinstance(noise, SensorNoise):
-        return noise
-    if isinstance(noise, dict):
-        try:
-            return SensorNoise(**noise)
-        except TypeError as exc:
-            raise ConfigError(f"noise: {exc}") from None
-    raise ConfigError(f"noise: expected a SensorNoise or a table of its fields, got {noise!r}")
 
 
 def measurement_cov(noise: SensorNoise) -> np.ndarray:

@@ -4,26 +4,29 @@ Modules
 -------
 registry
     :class:`WorldSpec` and the versioned world ids (``lunar-v0``, ``mars-v0``,
-    ``lunar-small-v0``, ``tiny-v0``, ``flat-v0``).
-terrain
-    :class:`Terrain`: the height function of a world (fractal base, craters, rocks, mars
-    delta, imported DEMs), its truth :class:`~locmap.heightmap.HeightMap` and features.
+    ``lunar-small-v0``, ``tiny-v0``, ``flat-v0``) in a :class:`~locmap.registry.Registry`.
+relief, terrain, dem
+    The pieces of a height function (seeded streams, B-spline lattices, craters, rocks, the
+    mars delta); :class:`Terrain`, the height function of a world and its truth
+    :class:`~locmap.heightmap.HeightMap`; imported DEMs (``.npy``, ``.png``, ``.stl``).
 world
     :class:`World`: the pybullet scene (heightfield, rocks, walls, rover); teleport, step,
     reset, :meth:`World.rover_state`.
 rover
     :class:`RoverParams`, :func:`rover_urdf`, :func:`four_wheel_steering`, :class:`Rover`.
-sensors
-    Depth camera, odometry, IMU, landmark sensor and radio, each with noise and an off switch.
-explore
-    :func:`explore`: coverage routes, pure pursuit, physics and kinematic modes, SensorLogs.
+depth_camera, sensors, radio
+    Depth camera, odometry, IMU, landmark sensor and radio, each with noise and an off
+    switch (the pinhole model is :mod:`locmap.camera`'s).
+explore_config, routes, pursuit, drive, exploration, preview
+    :func:`explore`: its settings (and shipped presets), coverage routes, pure pursuit, the
+    physics and kinematic drive loops, the SensorLog, a preview plot.
 
 Names are imported lazily (``import locmap.sim`` does not load pybullet or scipy).
 """
 
 from __future__ import annotations
 
-import importlib
+from locmap._lazy import lazy_exports
 
 _EXPORTS = {
     "registry": [
@@ -34,6 +37,7 @@ _EXPORTS = {
         "MarsSpec",
         "RadioSpec",
         "RockSpec",
+        "WORLDS",
         "WorldSpec",
         "available_worlds",
         "load_world_spec",
@@ -42,15 +46,9 @@ _EXPORTS = {
         "world_spec",
         "world_summary",
     ],
-    "terrain": [
-        "Craters",
-        "Rocks",
-        "Terrain",
-        "crater_profile",
-        "get_terrain",
-        "load_dem",
-        "read_stl",
-    ],
+    "relief": ["Craters", "Rocks", "crater_profile"],
+    "terrain": ["Terrain", "get_terrain"],
+    "dem": ["load_dem", "read_stl"],
     "world": ["RoverState", "World"],
     "rover": [
         "WHEEL_NAMES",
@@ -60,55 +58,46 @@ _EXPORTS = {
         "four_wheel_steering",
         "rover_urdf",
     ],
-    "sensors": [
+    "depth_camera": [
         "CameraConfig",
         "DepthCamera",
-        "ImuConfig",
-        "LandmarkConfig",
-        "OdometryConfig",
-        "RadioConfig",
-        "RadioModel",
-        "SensorsConfig",
         "backproject",
         "camera_extrinsics",
         "camera_footprint_width",
         "camera_intrinsics",
         "depth_to_mm",
+    ],
+    "sensors": [
+        "ImuConfig",
+        "LandmarkConfig",
+        "OdometryConfig",
+        "SensorsConfig",
         "imu_readings",
         "landmark_observations",
         "odometry_increments",
         "sensor_noise",
     ],
-    "explore": [
-        "ExplorationResult",
+    "radio": ["RadioConfig", "RadioModel"],
+    "explore_config": [
         "ExploreConfig",
-        "PurePursuit",
         "StuckConfig",
         "SurveyConfig",
+        "available_explore_presets",
+        "explore_preset",
+        "explore_preset_path",
+    ],
+    "routes": [
         "coverage_route",
-        "explore",
-        "plot_preview",
         "read_route_csv",
-        "render_depth_frames",
         "resolve_route",
-        "simulate_sensors",
         "survey_points",
         "validate_route",
     ],
+    "pursuit": ["PurePursuit"],
+    "exploration": ["ExplorationResult", "explore", "render_depth_frames", "simulate_sensors"],
+    "preview": ["plot_preview"],
 }
-_WHERE = {name: mod for mod, names in _EXPORTS.items() for name in names}
 
-__all__ = sorted(_WHERE)
-
-
-def __getattr__(name: str):
-    mod = _WHERE.get(name)
-    if mod is None:
-        raise AttributeError(f"module 'locmap.sim' has no attribute {name!r}")
-    value = getattr(importlib.import_module(f"locmap.sim.{mod}"), name)
-    globals()[name] = value
-    return value
-
-
-def __dir__() -> list[str]:
-    return sorted(set(globals()) | set(__all__))
+__getattr__, __dir__, __all__ = lazy_exports(
+    __name__, {name: module for module, names in _EXPORTS.items() for name in names}
+)

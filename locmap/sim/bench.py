@@ -1,4 +1,6 @@
-"""Simulation benchmarks (``benchmarks/sim.py``, ``locmap bench sim``): one dict per result.
+"""Simulation benchmarks: the ``sim`` benchmark (``locmap bench sim``), one dict per result.
+
+:func:`bench_sim` runs the parts (``physics``, ``build``, ``explore``, ``depth``):
 
 - ``sim_physics``: physics steps per second and real-time factor of the rover driving
   straight at 1.5 m/s on lunar-v0 terrain, in the whole world (0.15 m ground grid, rocks as
@@ -15,9 +17,11 @@ from __future__ import annotations
 
 import math
 import time
-from collections.abc import Iterator
+from collections.abc import Iterator, Sequence
 
 import numpy as np
+
+from locmap.bench import peak_rss_mb
 
 __all__ = [
     "bench_build",
@@ -25,8 +29,11 @@ __all__ = [
     "bench_depth",
     "bench_explore",
     "bench_physics",
-    "run_benchmarks",
+    "bench_sim",
 ]
+
+#: The parts of :func:`bench_sim`, in the order they run.
+PARTS = ("physics", "build", "explore", "depth")
 
 
 def _starts(terrain, n: int, margin: float, seed: int = 0) -> np.ndarray:
@@ -119,17 +126,6 @@ def bench_physics(
         }
 
 
-def _peak_rss_mb() -> float:
-    """This process's peak resident memory (VmHWM: unlike ru_maxrss, not inherited)."""
-    with open("/proc/self/status") as fh:
-        for line in fh:
-            if line.startswith("VmHWM:"):
-                return int(line.split()[1]) / 1024.0
-    import resource
-
-    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
-
-
 def _build_child(world_id: str, queue) -> None:  # runs in a fresh process
     from locmap.sim.terrain import Terrain
     from locmap.sim.world import World
@@ -143,15 +139,30 @@ def _build_child(world_id: str, queue) -> None:  # runs in a fresh process
     out["truth_s"] = time.perf_counter() - t0
     out["truth_cells"] = int(truth.z.size)
     out["truth_range_m"] = [float(truth.z.min()), float(truth.z.max())]
-    out["peak_rss_after_truth_mb"] = _peak_rss_mb()
+    out["peak_rss_after_truth_mb"] = peak_rss_mb()
     t0 = time.perf_counter()
     with World(terrain) as w:
         out["physics_world_s"] = time.perf_counter() - t0
         out["collision_cells"] = int(w.collision_map.z.size)
         out["collision_resolution_m"] = w.collision_map.resolution
         out["rock_bodies"] = len(w.rock_bodies)
-    out["peak_rss_mb"] = _peak_rss_mb()
+    out["peak_rss_mb"] = peak_rss_mb()
     queue.put(out)
+
+
+def _get_from(proc, queue) -> dict:
+    """The child's result; an error (not a hang) when the child dies without one."""
+    import queue as queue_module
+
+    while True:
+        try:
+            return queue.get(timeout=1.0)
+        except queue_module.Empty:
+            if not proc.is_alive():
+                raise RuntimeError(
+                    f"sim_build: the build process exited with code {proc.exitcode} "
+                    "without a result"
+                ) from None
 
 
 def bench_build(world_ids=("lunar-v0", "mars-v0")) -> Iterator[dict]:
@@ -164,7 +175,7 @@ def bench_build(world_ids=("lunar-v0", "mars-v0")) -> Iterator[dict]:
         proc = ctx.Process(target=_build_child, args=(wid, q))
         t0 = time.perf_counter()
         proc.start()
-        out = q.get()
+        out = _get_from(proc, q)
         proc.join()
         out["total_s"] = time.perf_counter() - t0
         yield {"bench": "sim_build", **out}
@@ -220,7 +231,8 @@ def bench_explore(
     world_id: str = "lunar-small-v0", *, max_lanes: int | None = None
 ) -> Iterator[dict]:
     """Wall time of a kinematic exploration run with every sensor on."""
-    from locmap.sim.explore import ExploreConfig, explore
+    from locmap.sim.exploration import explore
+    from locmap.sim.explore_config import ExploreConfig
 
     t0 = time.perf_counter()
     res = explore(world_id, seed=1, config=ExploreConfig(max_lanes=max_lanes), progress=False)
@@ -243,8 +255,8 @@ def bench_explore(
 def bench_depth(world_id: str = "lunar-small-v0", *, frames: int = 100) -> Iterator[dict]:
     """Depth frames per second along a straight 0.5-m-spaced path (tile loading included)."""
     from locmap.geometry import se3_from_xyz_rpy
+    from locmap.sim.depth_camera import CameraConfig, DepthCamera
     from locmap.sim.rover import RoverParams
-    from locmap.sim.sensors import CameraConfig, DepthCamera
     from locmap.sim.terrain import get_terrain
 
     terrain = get_terrain(world_id)
@@ -274,24 +286,43 @@ def bench_depth(world_id: str = "lunar-small-v0", *, frames: int = 100) -> Itera
         }
 
 
-def run_benchmarks(quick: bool = False, only=None) -> Iterator[dict]:
-    """Every benchmark in turn (``quick``: small worlds and sizes)."""
-    parts = set(only or ("physics", "build", "explore", "depth"))
+def bench_sim(*, quick: bool = False, only: Sequence[str] | None = None) -> list[dict]:
+    """Every part of :data:`PARTS` in turn (or ``only`` those).
+
+    Parameters
+    ----------
+    quick : bool
+        Small worlds and sizes (tiny-v0, one 1 s drive, 20k error samples, 2 lanes, 10 frames).
+    only : sequence of str, optional
+        Parts to run (all by default).
+
+    Returns
+    -------
+    list of dict
+        ``sim_physics``, ``sim_build``, ``sim_collision_error``, ``sim_explore`` and
+        ``sim_depth`` rows, in that order.
+    """
+    from locmap.errors import ConfigError
+
+    bad = sorted(set(only or ()) - set(PARTS))
+    if bad:
+        raise ConfigError(f"sim benchmark: unknown part(s) {bad}; choose from {list(PARTS)}")
+    parts = set(only or PARTS)
+    rows: list[dict] = []
     if "physics" in parts:
         if quick:
-            yield from bench_physics("tiny-v0", runs=1, seconds=1.0)
+            rows += bench_physics("tiny-v0", runs=1, seconds=1.0)
         else:
-            yield from bench_physics("lunar-v0")
+            rows += bench_physics("lunar-v0")
     if "build" in parts:
-        yield from bench_build(("tiny-v0",) if quick else ("lunar-v0", "mars-v0"))
-        yield from bench_collision_error(
+        rows += bench_build(("tiny-v0",) if quick else ("lunar-v0", "mars-v0"))
+        rows += bench_collision_error(
             "tiny-v0" if quick else "lunar-v0", samples=20_000 if quick else 200_000
         )
     if "explore" in parts:
-        yield from bench_explore(
+        rows += bench_explore(
             "tiny-v0" if quick else "lunar-small-v0", max_lanes=2 if quick else None
         )
     if "depth" in parts:
-        yield from bench_depth(
-            "tiny-v0" if quick else "lunar-small-v0", frames=10 if quick else 100
-        )
+        rows += bench_depth("tiny-v0" if quick else "lunar-small-v0", frames=10 if quick else 100)
+    return rows

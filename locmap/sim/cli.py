@@ -14,7 +14,8 @@ SYNTHETIC_WORLD = "synthetic-loop"
 
 
 def configure_worlds(parser: argparse.ArgumentParser):
-    """list the registered worlds (size, resolution, features)"""
+    # the docstring's first line is the subcommand's help: lower case, no period
+    """list the registered worlds (size, resolution, features)"""  # noqa: D400, D403
     parser.description = (
         "List the registered simulation worlds with their size, resolutions and features. "
         "Example: locmap worlds -v"
@@ -72,7 +73,7 @@ def _cmd_worlds(args: argparse.Namespace) -> int:
 
 
 def configure_simulate(parser: argparse.ArgumentParser):
-    """write an exploration SensorLog (HDF5) of a simulated world"""
+    """write an exploration SensorLog (HDF5) of a simulated world"""  # noqa: D400, D403
     parser.description = (
         "Drive the scout rover through a world and write what it senses as a SensorLog "
         "(HDF5). Example: locmap simulate --world lunar-small-v0 --seed 1 --mode kinematic "
@@ -113,7 +114,7 @@ def configure_simulate(parser: argparse.ArgumentParser):
 
 def _explore_config(args: argparse.Namespace):
     from locmap.config import load_config, parse_override, replace
-    from locmap.sim.explore import ExploreConfig
+    from locmap.sim.explore_config import ExploreConfig
 
     cfg = load_config(args.config, ExploreConfig) if args.config else ExploreConfig()
     over: dict = {}
@@ -158,8 +159,10 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
         )
         return 0
 
-    from locmap.sim.explore import explore, plot_preview, resolve_route
+    from locmap.sim.exploration import explore
+    from locmap.sim.preview import plot_preview
     from locmap.sim.registry import world_spec
+    from locmap.sim.routes import resolve_route
     from locmap.sim.terrain import get_terrain
 
     # every input is checked before the simulation starts: world, settings, DEM, route
@@ -200,7 +203,7 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
 
 
 def configure_bench_sim(parser: argparse.ArgumentParser):
-    """simulation benchmarks: physics rate, world builds, exploration, depth frames"""
+    """Add the options of ``locmap bench sim``; return its handler."""
     parser.description = (
         "Benchmarks of the simulation (JSON lines): physics steps per second and real-time "
         "factor on lunar-v0 terrain, world build time and peak memory (lunar-v0, mars-v0), "
@@ -217,8 +220,8 @@ def configure_bench_sim(parser: argparse.ArgumentParser):
 
 
 def _cmd_bench_sim(args: argparse.Namespace) -> int:
-    from locmap.sim.bench import run_benchmarks
+    from locmap.sim.bench import bench_sim
 
-    for row in run_benchmarks(quick=args.quick, only=args.only):
+    for row in bench_sim(quick=args.quick, only=args.only):
         print(json.dumps(row), flush=True)
     return 0

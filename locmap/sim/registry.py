@@ -30,8 +30,10 @@ from pathlib import Path
 from typing import Literal
 
 from locmap.errors import ConfigError, UnknownNameError
+from locmap.registry import Registry
 
 __all__ = [
+    "WORLDS",
     "CraterSpec",
     "DemSpec",
     "FractalSpec",
@@ -370,34 +372,55 @@ class WorldSpec:
 
     @property
     def has_rocks(self) -> bool:
+        """Whether the world places rocks (lunar worlds with rocks enabled)."""
         return self.kind == "lunar" and self.rocks.enabled
 
     @property
     def has_craters(self) -> bool:
+        """Whether the world places craters (lunar worlds with craters enabled)."""
         return self.kind == "lunar" and self.craters.enabled
 
 
-_WORLDS: dict[str, WorldSpec] = {}
+def _check_world(name: str, spec) -> None:
+    if not isinstance(spec, WorldSpec):
+        raise ConfigError(f"world {name!r}: expected a WorldSpec, got {type(spec).__name__}")
+    if spec.id != name:
+        raise ConfigError(f"world {name!r}: the spec's id is {spec.id!r}")
 
 
-def register_world(spec: WorldSpec, *, overwrite: bool = False) -> None:
+#: The registered worlds: versioned ids -> :class:`WorldSpec`. The built-in ones register
+#: below; a package adds its own with :func:`register_world` or through the entry-point
+#: group ``locmap.worlds`` (``id = "package.module:SPEC"``, loaded on first use).
+WORLDS: Registry[WorldSpec] = Registry(
+    "world", entry_point_group="locmap.worlds", versioned=True, check=_check_world
+)
+
+
+def register_world(spec: WorldSpec, *, overwrite: bool = False, **metadata) -> None:
     """Add ``spec`` to the registry under ``spec.id``.
+
+    Parameters
+    ----------
+    spec : WorldSpec
+    overwrite : bool
+        Replace a registered world of the same id quietly; otherwise replacing one warns
+        (:class:`~locmap.registry.RegistryWarning`).
+    **metadata
+        Free-form facts about the world (``summary``, ...).
 
     Raises
     ------
     ConfigError
-        The id is taken and ``overwrite`` is False.
+        Not a WorldSpec, or an id that is not versioned (``name-vN``).
     """
     if not isinstance(spec, WorldSpec):
         raise ConfigError(f"register_world: expected a WorldSpec, got {type(spec).__name__}")
-    if spec.id in _WORLDS and not overwrite:
-        raise ConfigError(f"world {spec.id!r} is already registered")
-    _WORLDS[spec.id] = spec
+    WORLDS.register(spec.id, spec, overwrite=overwrite, **metadata)
 
 
 def available_worlds() -> list[str]:
-    """Registered world ids, sorted."""
-    return sorted(_WORLDS)
+    """Registered world ids whose plug-in loads, sorted (a broken one warns)."""
+    return WORLDS.loadable()
 
 
 def load_world_spec(path: str | os.PathLike) -> WorldSpec:
@@ -406,10 +429,10 @@ def load_world_spec(path: str | os.PathLike) -> WorldSpec:
     A file may set ``base = "<registered id>"`` to start from that world and override only
     some fields; a relative ``dem.path`` is taken relative to the file.
     """
-    from locmap.config import from_dict, to_dict
+    from locmap.config import from_dict, read_toml, to_dict
 
     source = os.fspath(path)
-    data = _read_toml(source)
+    data = read_toml(source, kind="world file")
     base_id = data.pop("base", None)
     if base_id is not None:
         if not isinstance(base_id, str):
@@ -423,23 +446,6 @@ def load_world_spec(path: str | os.PathLike) -> WorldSpec:
         if not p.is_absolute():
             dem["path"] = str(Path(source).parent / p)
     return from_dict(WorldSpec, data, source=source)
-
-
-def _read_toml(source: str) -> dict:
-    import tomllib
-
-    try:
-        raw = Path(source).read_bytes()
-    except FileNotFoundError:
-        raise ConfigError(f"{source}: world file not found") from None
-    except OSError as exc:
-        raise ConfigError(f"{source}: cannot read world file: {exc.strerror or exc}") from None
-    try:
-        return tomllib.loads(raw.decode("utf-8"))
-    except UnicodeDecodeError as exc:
-        raise ConfigError(f"{source}: not UTF-8 text (byte {exc.start})") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise ConfigError(f"{source}: invalid TOML: {exc}") from None
 
 
 def _merge(base: dict, over: dict) -> dict:
@@ -465,11 +471,11 @@ def world_spec(world: str | os.PathLike | WorldSpec) -> WorldSpec:
     if isinstance(world, WorldSpec):
         return world
     name = os.fspath(world)
-    if name in _WORLDS:
-        return _WORLDS[name]
+    if name in WORLDS:
+        return WORLDS.get(name)
     if name.endswith(".toml"):
         return load_world_spec(name)
-    close = difflib.get_close_matches(name, list(_WORLDS), n=3)
+    close = difflib.get_close_matches(name, WORLDS.names(), n=3)
     hint = f" (did you mean {', '.join(close)}?)" if close else ""
     raise UnknownNameError(
         f"unknown world {name!r}{hint}; registered: {', '.join(available_worlds())}"

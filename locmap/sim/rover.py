@@ -159,7 +159,7 @@ class RoverParams:
 
     @property
     def axle_z_m(self) -> float:
-        """z of the wheel centres in the base frame (negative: below the chassis centre)."""
+        """Height of the wheel centres in the base frame (negative: below the chassis centre)."""
         return float(self.wheel_radius_m - self.base_height_m)
 
     @property

@@ -19,8 +19,8 @@ Why hand-written: scipy's ``map_coordinates`` evaluates B-splines at scattered p
 gathers a point, no window guarantee), ``RectBivariateSpline`` needs a knot vector per lattice
 and offers no exact window evaluation; the separable sparse product is both faster and exact.
 
-DEM import: ``.npy`` grids, ``.png`` images with a height scale and ``.stl`` meshes
-(Clough-Tocher interpolation onto a grid, as the thesis did for its Mars model).
+The pieces (seeded streams, lattices, crater and rock features, the mars fan) are in
+:mod:`locmap.sim.relief`; DEM import (``.npy``, ``.png``, ``.stl``) is :mod:`locmap.sim.dem`.
 """
 
 from __future__ import annotations
@@ -28,247 +28,36 @@ from __future__ import annotations
 import functools
 import math
 import os
-import re
-from dataclasses import dataclass
-from pathlib import Path
 
 import numpy as np
 
-from locmap.errors import DatasetFormatError, InputError
+from locmap.errors import InputError
 from locmap.heightmap import HeightMap
+from locmap.sim.dem import load_dem
 from locmap.sim.registry import WorldSpec, world_spec
+from locmap.sim.relief import (
+    _TAG_ANCHORS,
+    _TAG_BEACONS,
+    _TAG_CRATERS,
+    _TAG_FRACTAL,
+    _TAG_MARS,
+    _TAG_ROCKS,
+    Craters,
+    Rocks,
+    _basis,
+    _jittered_grid,
+    _Lattice,
+    _lattice_grid,
+    _lattice_points,
+    _mars_fan,
+    _power_law_sizes,
+    crater_profile,
+    world_rng,
+)
 
-__all__ = [
-    "Craters",
-    "Rocks",
-    "Terrain",
-    "crater_profile",
-    "get_terrain",
-    "load_dem",
-    "read_stl",
-]
-
-# Sub-stream tags of the world seed (np.random.SeedSequence entropy words).
-_TAG_FRACTAL = 1
-_TAG_CRATERS = 2
-_TAG_ROCKS = 3
-_TAG_ANCHORS = 4
-_TAG_BEACONS = 5
-_TAG_SHADOWING = 6
-_TAG_MARS = 7
+__all__ = ["Terrain", "get_terrain"]
 
 _BLOCK_CELLS = 1 << 21  # cells per evaluation block: bounds the float64 temporaries to ~16 MB
-
-
-def world_rng(seed: int, tag: int, *extra: int) -> np.random.Generator:
-    """The generator of one component of a world (independent streams of one seed)."""
-    return np.random.default_rng(np.random.SeedSequence([int(seed), int(tag), *map(int, extra)]))
-
-
-# ---------------------------------------------------------------------------- lattices
-
-
-@dataclass(frozen=True)
-class _Lattice:
-    """Coefficients ``coef[j, i]`` at ``(x0 + i * spacing, y0 + j * spacing)``."""
-
-    coef: np.ndarray
-    x0: float
-    y0: float
-    spacing: float
-    amplitude: float
-    order: int  # 1 (bilinear hat) or 3 (cubic B-spline)
-
-
-def _weights(u: np.ndarray, n: int, order: int) -> tuple[np.ndarray, np.ndarray]:
-    """Node indices (P, k) and weights (P, k) of the basis at lattice coordinates ``u``."""
-    i = np.floor(u)
-    t = u - i
-    i = i.astype(np.int64)
-    if order == 3:
-        t2 = t * t
-        t3 = t2 * t
-        w = np.stack(
-            [
-                (1.0 - t) ** 3 / 6.0,
-                (3.0 * t3 - 6.0 * t2 + 4.0) / 6.0,
-                (-3.0 * t3 + 3.0 * t2 + 3.0 * t + 1.0) / 6.0,
-                t3 / 6.0,
-            ],
-            axis=-1,
-        )
-        idx = np.stack([i - 1, i, i + 1, i + 2], axis=-1)
-    else:
-        w = np.stack([1.0 - t, t], axis=-1)
-        idx = np.stack([i, i + 1], axis=-1)
-    return np.clip(idx, 0, n - 1), w
-
-
-def _basis(u: np.ndarray, n: int, order: int):
-    """Sparse (P, n) basis matrix: row p holds the weights of point ``u[p]``."""
-    from scipy import sparse
-
-    idx, w = _weights(u, n, order)
-    k = idx.shape[1]
-    rows = np.repeat(np.arange(u.size), k)
-    return sparse.csr_matrix((w.ravel(), (rows, idx.ravel())), shape=(u.size, n))
-
-
-def _lattice_grid(lat: _Lattice, xs: np.ndarray, ys: np.ndarray, x_basis=None) -> np.ndarray:
-    """``amplitude * S(x, y)`` on the grid ``ys x xs``, shape (len(ys), len(xs))."""
-    ny, nx = lat.coef.shape
-    bx = x_basis if x_basis is not None else _basis((xs - lat.x0) / lat.spacing, nx, lat.order)
-    by = _basis((ys - lat.y0) / lat.spacing, ny, lat.order)
-    # (ny, W): the lattice interpolated along x at every column, then along y per row.
-    tx = np.ascontiguousarray((bx @ lat.coef.T).T)
-    return lat.amplitude * (by @ tx)
-
-
-def _lattice_points(lat: _Lattice, x: np.ndarray, y: np.ndarray) -> np.ndarray:
-    ny, nx = lat.coef.shape
-    ix, wx = _weights((x - lat.x0) / lat.spacing, nx, lat.order)
-    iy, wy = _weights((y - lat.y0) / lat.spacing, ny, lat.order)
-    out = np.zeros(x.shape)
-    for a in range(iy.shape[-1]):
-        row = np.zeros(x.shape)
-        for b in range(ix.shape[-1]):
-            row += wx[..., b] * lat.coef[iy[..., a], ix[..., b]]
-        out += wy[..., a] * row
-    return lat.amplitude * out
-
-
-# ----------------------------------------------------------------------------- features
-
-
-@dataclass(frozen=True)
-class Craters:
-    """Craters, sorted by diameter (largest first).
-
-    Attributes
-    ----------
-    x, y : (K,) float64
-        Centres.
-    diameter : (K,) float64
-        Rim-to-rim diameters D.
-    depth_ratio : (K,) float64
-        Rim crest to floor depth over D.
-    rim_fraction : float
-        Rim height over the depth.
-    """
-
-    x: np.ndarray
-    y: np.ndarray
-    diameter: np.ndarray
-    depth_ratio: np.ndarray
-    rim_fraction: float
-
-    def __len__(self) -> int:
-        return int(self.x.size)
-
-    @classmethod
-    def empty(cls) -> Craters:
-        z = np.zeros(0)
-        return cls(z, z, z, z, 0.25)
-
-
-@dataclass(frozen=True)
-class Rocks:
-    """Rocks as spheres of ``diameter``, partly buried so their tops stand ``height`` tall.
-
-    A sphere (rather than a flatter ellipsoid) because pybullet collides spheres cheaply
-    and the cap above the ground already gives the height-to-diameter ratio of ~0.6: the
-    centre sits ``height - diameter / 2`` above the ground at the rock's centre.
-
-    Attributes
-    ----------
-    x, y : (M,) float64
-        Centres.
-    diameter : (M,) float64
-    height : (M,) float64
-        Height of the top above the ground at the centre.
-    z_center : (M,) float64
-        z of the ellipsoid centre (below the ground: the rock is partly buried).
-    semi_z : (M,) float64
-        Vertical semi-axis (the radius); the top is at ``z_center + semi_z``.
-    """
-
-    x: np.ndarray
-    y: np.ndarray
-    diameter: np.ndarray
-    height: np.ndarray
-    z_center: np.ndarray
-    semi_z: np.ndarray
-
-    def __len__(self) -> int:
-        return int(self.x.size)
-
-    @classmethod
-    def empty(cls) -> Rocks:
-        z = np.zeros(0)
-        return cls(z, z, z, z, z, z)
-
-    def subset(self, mask: np.ndarray) -> Rocks:
-        return Rocks(
-            *(
-                getattr(self, f)[mask]
-                for f in ("x", "y", "diameter", "height", "z_center", "semi_z")
-            )
-        )
-
-
-def crater_profile(r, diameter, depth_ratio, rim_fraction: float = 0.25) -> np.ndarray:
-    """Height change of a crater at distance ``r`` from its centre.
-
-    A parabolic bowl from the floor (``rim - depth``) at the centre up to the rim crest
-    (``rim_fraction * depth``) at ``r = D / 2``, then an ejecta blanket falling off as
-    ``r^-3``, shifted to reach zero at ``r = D``; zero beyond.
-
-    Parameters
-    ----------
-    r : array_like
-        Distances in metres.
-    diameter, depth_ratio : float or array_like
-        ``D`` and ``depth / D``.
-    rim_fraction : float
-
-    Returns
-    -------
-    ndarray of float64
-    """
-    r = np.asarray(r, dtype=float)
-    R = 0.5 * np.asarray(diameter, dtype=float)
-    depth = np.asarray(depth_ratio, dtype=float) * 2.0 * R
-    rim = rim_fraction * depth
-    floor = rim - depth
-    q = r / R
-    inner = floor + (rim - floor) * q * q
-    with np.errstate(divide="ignore", invalid="ignore"):
-        outer = rim * (np.minimum(1.0 / np.maximum(q, 1e-12), 1.0) ** 3 - 0.125) / 0.875
-    return np.where(q <= 1.0, inner, np.where(q < 2.0, outer, 0.0))
-
-
-def _power_law_sizes(rng, n: int, lo: float, hi: float, exponent: float) -> np.ndarray:
-    """Sizes with cumulative ``N(>d) ~ d^-exponent`` truncated to ``[lo, hi]`` (inverse CDF)."""
-    a = lo**-exponent
-    b = hi**-exponent
-    u = rng.random(n)
-    return (a - u * (a - b)) ** (-1.0 / exponent)
-
-
-def _jittered_grid(rng, n: int, origin, size, inner: float = 0.6) -> np.ndarray:
-    """``n`` points, one in each of the first ``n`` cells of a grid shaped like the area."""
-    if n == 0:
-        return np.zeros((0, 2))
-    w, h = size
-    cols = max(1, round(math.sqrt(n * w / h)))
-    rows = math.ceil(n / cols)
-    k = np.arange(n)
-    cx = (k % cols + 0.5) / cols
-    cy = (k // cols + 0.5) / rows
-    jit = (rng.random((n, 2)) - 0.5) * inner
-    x = origin[0] + (cx + jit[:, 0] / cols) * w
-    y = origin[1] + (cy + jit[:, 1] / rows) * h
-    return np.column_stack([x, y])
 
 
 # ------------------------------------------------------------------------------- terrain
@@ -702,215 +491,3 @@ def _cached_terrain(spec: WorldSpec) -> Terrain:
 def get_terrain(world: str | os.PathLike | WorldSpec) -> Terrain:
     """The :class:`Terrain` of a world, built once per spec in this process (cached)."""
     return _cached_terrain(world_spec(world))
-
-
-# ---------------------------------------------------------------------------------- mars
-
-
-def _smoothstep(t):
-    t = np.clip(t, 0.0, 1.0)
-    return t * t * (3.0 - 2.0 * t)
-
-
-def _mars_fan(X, Y, origin, size, m, rng) -> np.ndarray:
-    """The delta fan (apex height 1) with terraces, lobes and ridges on a node grid."""
-    w, h = size
-    ax = origin[0] + m.apex[0] * w
-    ay = origin[1] + m.apex[1] * h
-    dx = X - ax
-    dy = Y - ay
-    rho = np.hypot(dx, dy)
-    theta = np.arctan2(dy, dx)
-    r0 = m.radius_fraction * math.hypot(w, h)
-    phase = rng.uniform(0, 2 * math.pi)
-    radius = r0 * (1.0 + m.lobe_amplitude * np.sin(m.lobes * theta + phase))
-    e = np.clip(1.0 - rho / radius, 0.0, 1.0)
-    if m.terraces > 0:
-        s = e * m.terraces
-        k = np.floor(s)
-        f = s - k
-        riser = _smoothstep((f - (1.0 - m.riser_fraction)) / m.riser_fraction)
-        stepped = (k + riser) / m.terraces
-        # treads keep a fifth of the fan's slope, as layered deposits do
-        e = 0.8 * stepped + 0.2 * e
-    fan = e.copy()
-    centre_dir = math.atan2(origin[1] + 0.5 * h - ay, origin[0] + 0.5 * w - ax)
-    for _ in range(m.ridges):
-        th = centre_dir + rng.uniform(-0.9, 0.9)
-        ph = rng.uniform(0, 2 * math.pi)
-        ang = np.angle(np.exp(1j * (theta - th)))
-        lateral = rho * ang - m.ridge_meander_m * np.sin(
-            2 * math.pi * rho / m.ridge_wavelength_m + ph
-        )
-        ridge = np.exp(-((lateral / m.ridge_width_m) ** 2))
-        ridge *= _smoothstep(rho / 10.0) * (rho < radius) * (np.abs(ang) < math.pi / 2)
-        fan += m.ridge_height * ridge
-    return fan
-
-
-# ----------------------------------------------------------------------------------- DEM
-
-
-def load_dem(
-    path: str | os.PathLike,
-    *,
-    resolution_m: float = 0.1,
-    height_scale_m: float = 1.0,
-    height_offset_m: float = 0.0,
-    xy_scale: float = 1.0,
-) -> tuple[np.ndarray, float]:
-    """Read a user DEM into a grid of heights in metres.
-
-    Parameters
-    ----------
-    path : str or os.PathLike
-        ``.npy`` (2-D float array, row 0 = south), ``.png`` (8/16-bit greyscale, row 0 =
-        north) or ``.stl`` (triangle mesh, binary or ASCII).
-    resolution_m : float
-        Cell size of the ``.npy`` / ``.png`` grid, or of the grid an ``.stl`` is
-        interpolated onto (Clough-Tocher).
-    height_scale_m, height_offset_m : float
-        Height = value * scale + offset (``.npy``, ``.png``); ``.stl`` z values are multiplied
-        by the scale and shifted by the offset.
-    xy_scale : float
-        Horizontal scale of an ``.stl`` mesh (a rescaled model).
-
-    Returns
-    -------
-    z : (rows, cols) float64
-        Row index grows northwards.
-    resolution : float
-
-    Raises
-    ------
-    DatasetFormatError
-        Missing, unreadable or malformed file (the message names it).
-    """
-    p = Path(path)
-    suffix = p.suffix.lower()
-    if not p.exists():
-        raise DatasetFormatError("DEM file not found", path=p)
-    if suffix == ".npy":
-        try:
-            z = np.load(p, allow_pickle=False)
-        except (ValueError, OSError) as exc:
-            raise DatasetFormatError(f"not a readable .npy array ({exc})", path=p) from None
-        if z.ndim != 2 or z.dtype.kind not in "fiu" or min(z.shape) < 2:
-            raise DatasetFormatError(
-                f"expected a 2-D numeric array of at least 2 x 2, got {z.dtype} {z.shape}", path=p
-            )
-        z = z.astype(np.float64)
-        if not np.all(np.isfinite(z)):
-            raise DatasetFormatError("contains NaN or infinite heights", path=p)
-        return z * height_scale_m + height_offset_m, float(resolution_m)
-    if suffix == ".png":
-        from PIL import Image, UnidentifiedImageError
-
-        try:
-            with Image.open(p) as img:
-                mode = img.mode
-                if mode not in ("L", "I;16", "I;16B", "I;16L", "I"):
-                    raise DatasetFormatError(
-                        f"expected an 8- or 16-bit greyscale PNG, got mode {mode!r}", path=p
-                    )
-                a = np.asarray(img)
-        except (UnidentifiedImageError, OSError) as exc:
-            raise DatasetFormatError(f"not a readable PNG ({exc})", path=p) from None
-        if a.ndim != 2 or min(a.shape) < 2:
-            raise DatasetFormatError(f"expected a 2-D image, got shape {a.shape}", path=p)
-        z = a[::-1].astype(np.float64)  # image row 0 is the north edge
-        return z * height_scale_m + height_offset_m, float(resolution_m)
-    if suffix == ".stl":
-        tri = read_stl(p)
-        v = tri.reshape(-1, 3) * np.array([xy_scale, xy_scale, height_scale_m])
-        v[:, 2] += height_offset_m
-        return _stl_to_grid(v, float(resolution_m), p), float(resolution_m)
-    raise DatasetFormatError(f"unknown DEM format {suffix!r} (expected .npy, .png or .stl)", path=p)
-
-
-_STL_VERTEX = re.compile(rb"^\s*vertex\s+(\S+)\s+(\S+)\s+(\S+)\s*$")
-
-
-def read_stl(path: str | os.PathLike) -> np.ndarray:
-    """Triangles of an STL file (binary or ASCII), shape (T, 3, 3) float64.
-
-    Hand-written: the format is 50 bytes a triangle (binary) or ``vertex x y z`` lines
-    (ASCII); the one library here that reads it (Open3D) belongs to the mapping package.
-
-    Raises
-    ------
-    DatasetFormatError
-        A truncated binary file, a malformed ASCII line (with its line number), or no
-        triangles.
-    """
-    p = Path(path)
-    try:
-        data = p.read_bytes()
-    except OSError as exc:
-        raise DatasetFormatError(f"cannot read ({exc.strerror or exc})", path=p) from None
-    if len(data) >= 84:
-        n = int(np.frombuffer(data[80:84], dtype="<u4")[0])
-        if len(data) == 84 + 50 * n and n > 0:
-            rec = np.dtype([("n", "<f4", 3), ("v", "<f4", (3, 3)), ("attr", "<u2")])
-            tris = np.frombuffer(data, dtype=rec, count=n, offset=84)["v"].astype(np.float64)
-            if not np.all(np.isfinite(tris)):
-                raise DatasetFormatError("non-finite vertex coordinates", path=p)
-            return tris
-    if not data.lstrip().lower().startswith(b"solid"):
-        raise DatasetFormatError("neither a binary STL (size mismatch) nor an ASCII STL", path=p)
-    verts = []
-    for lineno, line in enumerate(data.splitlines(), start=1):
-        s = line.strip().lower()
-        if not s.startswith(b"vertex"):
-            continue
-        mt = _STL_VERTEX.match(line.strip())
-        try:
-            if mt is None:
-                raise ValueError
-            verts.append([float(mt.group(i)) for i in (1, 2, 3)])
-        except ValueError:
-            raise DatasetFormatError(
-                f"malformed vertex line {line.strip()[:60]!r}", path=p, line=lineno
-            ) from None
-    if not verts or len(verts) % 3:
-        raise DatasetFormatError(
-            f"expected triangles (3 vertices each), got {len(verts)} vertices", path=p
-        )
-    tris = np.asarray(verts, dtype=np.float64).reshape(-1, 3, 3)
-    if not np.all(np.isfinite(tris)):
-        raise DatasetFormatError("non-finite vertex coordinates", path=p)
-    return tris
-
-
-def _stl_to_grid(vertices: np.ndarray, res: float, path: Path) -> np.ndarray:
-    """Clough-Tocher interpolation of mesh vertices onto cell centres over the mesh's extent."""
-    from scipy.interpolate import CloughTocher2DInterpolator, NearestNDInterpolator
-
-    v = np.unique(vertices, axis=0)
-    xy, z = v[:, :2], v[:, 2]
-    # a vertical wall gives one xy with two heights: keep the highest surface
-    order = np.lexsort((-z, xy[:, 1], xy[:, 0]))
-    xy, z = xy[order], z[order]
-    first = np.ones(len(xy), bool)
-    first[1:] = np.any(np.diff(xy, axis=0) != 0, axis=1)
-    xy, z = xy[first], z[first]
-    if len(xy) < 3:
-        raise DatasetFormatError("fewer than 3 distinct vertices", path=path)
-    lo = xy.min(axis=0)
-    hi = xy.max(axis=0)
-    cols = max(2, math.floor((hi[0] - lo[0]) / res))
-    rows = max(2, math.floor((hi[1] - lo[1]) / res))
-    gx = lo[0] + (np.arange(cols) + 0.5) * res
-    gy = lo[1] + (np.arange(rows) + 0.5) * res
-    X, Y = np.meshgrid(gx, gy)
-    try:
-        ct = CloughTocher2DInterpolator(xy, z)
-    except Exception as exc:  # qhull errors for degenerate (collinear) meshes
-        raise DatasetFormatError(
-            f"cannot triangulate the mesh's vertices ({exc})", path=path
-        ) from None
-    out = ct(X, Y)
-    holes = ~np.isfinite(out)
-    if holes.any():  # outside the convex hull: nearest vertex height
-        out[holes] = NearestNDInterpolator(xy, z)(X[holes], Y[holes])
-    return out

@@ -27,6 +27,7 @@ from locmap.config import (
     from_dict,
     load_config,
     parse_override,
+    read_toml,
     replace,
     save_resolved_config,
     to_dict,
@@ -240,6 +241,13 @@ def test_missing_file_names_the_file(tmp_path):
     path = tmp_path / "nope.toml"
     with pytest.raises(ConfigError, match=r"nope\.toml: config file not found"):
         load_config(path, StudyCfg)
+
+
+def test_read_toml_gives_the_table_and_names_the_kind_of_file(tmp_path):
+    path = _write(tmp_path, 'name = "a"\n[world]\nseed = 3\n')
+    assert read_toml(path) == {"name": "a", "world": {"seed": 3}}
+    with pytest.raises(ConfigError, match=r"nope\.toml: world file not found"):
+        read_toml(tmp_path / "nope.toml", kind="world file")
 
 
 def test_non_utf8_file(tmp_path):

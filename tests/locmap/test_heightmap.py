@@ -518,3 +518,16 @@ def test_save_png_color_is_a_png(tmp_path):
     assert not [p for p in os.listdir(tmp_path) if p.endswith(".tmp")]
     with pytest.raises(InputError):
         hm.save_png(tmp_path / "x.png", mode="sepia")
+
+
+def test_images_are_drawn_by_locmap_plots(tmp_path):
+    from locmap.plots import height_map_image, save_height_map_png
+
+    hm = HeightMap.from_function(lambda X, Y: X - Y, (0, 0), (6, 9), 0.5)
+    hm.z[1, 2] = np.nan
+    for mode in ("gray", "color"):
+        np.testing.assert_array_equal(height_map_image(hm, mode), hm.to_image(mode))
+        save_height_map_png(hm, tmp_path / f"plots-{mode}.png", mode, title="t")
+        hm.save_png(tmp_path / f"method-{mode}.png", mode, title="t")
+        a = (tmp_path / f"plots-{mode}.png").read_bytes()
+        assert a == (tmp_path / f"method-{mode}.png").read_bytes()

@@ -16,6 +16,7 @@ from locmap.localization import (
     run_localizer,
     unregister,
 )
+from locmap.registry import RegistryWarning
 from locmap.testing import check_localizer, make_synthetic_log
 from locmap.trajectory import Trajectory
 
@@ -81,9 +82,10 @@ def test_register_third_party_and_conflicts():
             "params": {"speed": 0.0},
         }
         check_localizer("stay")
-        with pytest.raises(ConfigError, match="already registered"):
+        with pytest.warns(RegistryWarning, match="registered already"):
             register("stay", lambda: None)
         register("stay", Stay, overwrite=True)
+        assert make_localizer("stay").speed == 0.0
     finally:
         unregister("stay")
     assert "stay" not in available_localizers()
@@ -106,7 +108,7 @@ def test_entry_point_plugins_load_lazily(monkeypatch, capsys):
     from locmap.localizers import DeadReckoning
 
     fake = [EP("plugin-dr", "pkg:DR", DeadReckoning), EP("broken", "pkg:X", ImportError("no pkg"))]
-    monkeypatch.setattr(loc, "_entry_points_loaded", False)
+    monkeypatch.setattr(loc.LOCALIZERS, "_loaded", False)
     monkeypatch.setattr(importlib.metadata, "entry_points", lambda group: fake)
     try:
         names = available_localizers()
@@ -114,6 +116,7 @@ def test_entry_point_plugins_load_lazily(monkeypatch, capsys):
         assert "cannot load localizer plug-in 'broken'" in capsys.readouterr().err
     finally:
         unregister("plugin-dr")
+        unregister("broken")
 
 
 def test_pose_estimate_validation():

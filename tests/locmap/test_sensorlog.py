@@ -1,3 +1,5 @@
+import time
+
 import h5py
 import numpy as np
 import pytest
@@ -68,6 +70,15 @@ def test_same_seed_same_bytes(tmp_path):
     _assert_same(read_a, read_b)
     c = make_synthetic_log(seed=3, n_steps=30)
     assert not np.array_equal(c.odom_delta, read_a.odom_delta)
+
+
+def test_same_log_same_bytes(tmp_path):
+    """No timestamps in the file: writing the same log twice gives identical bytes."""
+    log = _with_frames(make_synthetic_log(seed=5, n_steps=25))
+    a = write_sensorlog(tmp_path / "a.h5", log)
+    time.sleep(1.1)  # HDF5 timestamps have a resolution of one second
+    b = write_sensorlog(tmp_path / "b.h5", log)
+    assert a.read_bytes() == b.read_bytes()
 
 
 def test_no_seed_and_no_rssi(tmp_path):

@@ -12,8 +12,10 @@ from locmap.geometry import se3_from_xyz_rpy
 from locmap.localization import make_localizer, run_localizer
 from locmap.sensorlog import DepthFrames
 from locmap.trajectory import Trajectory
-from mapping.build import HeightMapBuilder, MapConfig, build_height_map, build_map, lift_trajectory
+from mapping.build import MapConfig, build_height_map, build_map
+from mapping.builder import HeightMapBuilder
 from mapping.metrics import map_error
+from mapping.poses import lift_trajectory
 from mapping.synthetic import AnalyticTerrain, default_camera, render_depth, to_depth_mm
 
 

@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from locmap.camera import intrinsics
 from locmap.errors import InputError
 from mapping.cloud import (
     camera_to_world,
@@ -17,7 +18,7 @@ from mapping.cloud import (
     surface_slopes,
     write_ply,
 )
-from mapping.synthetic import camera_intrinsics, render_depth
+from mapping.synthetic import render_depth
 
 from .conftest import random_rotation
 
@@ -93,7 +94,7 @@ def test_slopes_of_a_tilted_plane_seen_from_above():
     def plane(x, y):
         return 0.1 * x - 0.2 * y
 
-    Kc = camera_intrinsics(40, 30, 60.0)
+    Kc = intrinsics(40, 30, hfov_deg=60.0)
     T = np.eye(4)
     T[:3, :3] = np.diag([1.0, -1.0, -1.0])  # looking straight down
     T[:3, 3] = (0.5, 0.3, 3.0)

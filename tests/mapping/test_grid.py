@@ -7,12 +7,13 @@ import pytest
 from scipy import stats
 from scipy.spatial.transform import Rotation
 
+from locmap.camera import intrinsics
 from locmap.errors import InputError
 from locmap.geometry import se3_from_xyz_rpy
-from mapping.build import HeightMapBuilder
+from mapping.builder import HeightMapBuilder
 from mapping.cloud import frame_points, surface_slopes
 from mapping.grid import GridAccumulator, grid_shape, pose_cov_to_world, pose_height_sigma
-from mapping.synthetic import camera_intrinsics, default_camera, render_depth
+from mapping.synthetic import default_camera, render_depth
 
 
 def test_grid_shape_does_not_gain_a_sliver_cell_from_rounding():
@@ -142,7 +143,7 @@ def test_variance_layer_is_calibrated_for_a_pose_error_drawn_from_its_covariance
     def ground(x, y):
         return slope[0] * x + slope[1] * y
 
-    K = camera_intrinsics(40, 30, 56.0)
+    K = intrinsics(40, 30, hfov_deg=56.0)
     _, T_bc = default_camera()
     T_true = se3_from_xyz_rpy([0.0, 0.0, 0.0], 0.0, 0.0, 0.4)
     depth = render_depth(ground, K, T_true @ T_bc, (30, 40))
@@ -198,7 +199,7 @@ def test_surface_slopes_match_the_terrain_gradient_of_a_rendered_frame():
     def ground(x, y):
         return 0.3 * np.sin(x / 2.0)
 
-    K = camera_intrinsics(60, 45, 56.0)
+    K = intrinsics(60, 45, hfov_deg=56.0)
     _, T_bc = default_camera()
     T = se3_from_xyz_rpy([0.0, 0.0, 0.0], 0.0, 0.0, 0.0) @ T_bc
     fp = frame_points(render_depth(ground, K, T, (45, 60)), K, T, keep_image=True)
@@ -268,7 +269,7 @@ def test_optimised_frame_path_equals_a_plain_reference_computation(dtype, rtol):
     def ground(x, y):
         return 0.3 * np.sin(x / 1.5) + 0.2 * np.cos(y / 1.1) + 0.1 * x
 
-    K = camera_intrinsics(32, 24, 56.0)
+    K = intrinsics(32, 24, hfov_deg=56.0)
     _, T_bc = default_camera()
     T_base = se3_from_xyz_rpy([0.3, -0.2, 0.1], 0.05, -0.08, 0.7)
     T_cam = T_base @ T_bc

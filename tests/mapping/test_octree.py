@@ -8,7 +8,8 @@ import numpy as np
 import pytest
 
 from locmap.geometry import se3_from_xyz_quat
-from mapping.octree import OctreeAccumulator, VoxelStore, algorithm2
+from mapping.octree import OctreeAccumulator, algorithm2
+from mapping.voxels import VoxelStore
 
 V = 0.02  # voxel size of these tests
 

@@ -11,7 +11,9 @@ from locmap.localization import initial_estimate
 from locmap.testing import check_localizer, make_synthetic_log
 from rssi.conventional import MultilaterationRegressor, multilaterate
 from rssi.datasets import synthetic_fingerprints
-from rssi.localizer import RSSILocalizer, load_fix_model, save_fix_model, train_fix_model
+from rssi.fixes import train_fix_model
+from rssi.localizer import RSSILocalizer
+from rssi.model_files import load_fix_model, save_fix_model
 
 from .conftest import FACTORIES
 

@@ -10,10 +10,11 @@ import pytest
 
 from locmap.cli import main
 from locmap.sensorlog import read_sensorlog
+from locmap.sim.explore_config import explore_preset_path
 
 ROUTE = Path(__file__).resolve().parents[2] / "data" / "worlds" / "tiny-route.csv"
 STEEP = Path(__file__).resolve().parents[2] / "data" / "worlds" / "lunar-small-steep.toml"
-QUICK = Path(__file__).resolve().parents[2] / "data" / "worlds" / "explore-quick.toml"
+QUICK = explore_preset_path("quick")
 
 
 def test_worlds_lists_the_registered_ids(capsys):

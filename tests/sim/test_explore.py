@@ -11,21 +11,15 @@ import pytest
 from locmap.errors import ConfigError, DatasetFormatError
 from locmap.geometry import se2_compose, yaw_from_quat
 from locmap.sensorlog import read_sensorlog, write_sensorlog
-from locmap.sim.explore import (
-    ExploreConfig,
-    PurePursuit,
-    StuckConfig,
-    SurveyConfig,
-    _kinematic_pose,
-    coverage_route,
-    explore,
-    read_route_csv,
-    resolve_route,
-    validate_route,
-)
+from locmap.sim.depth_camera import CameraConfig
+from locmap.sim.drive import _kinematic_pose
+from locmap.sim.exploration import explore
+from locmap.sim.explore_config import ExploreConfig, StuckConfig, SurveyConfig
+from locmap.sim.pursuit import PurePursuit
 from locmap.sim.registry import DemSpec, WorldSpec
+from locmap.sim.routes import coverage_route, read_route_csv, resolve_route, validate_route
 from locmap.sim.rover import RoverParams
-from locmap.sim.sensors import CameraConfig, SensorsConfig
+from locmap.sim.sensors import SensorsConfig
 from locmap.sim.terrain import Terrain, get_terrain
 
 ROUTE = Path(__file__).resolve().parents[2] / "data" / "worlds" / "tiny-route.csv"
@@ -225,7 +219,7 @@ def test_physics_stuck_recovers_then_skips(tmp_path):
 
 @pytest.mark.slow
 def test_depth_frames_do_not_depend_on_the_number_of_workers():
-    from locmap.sim.explore import render_depth_frames
+    from locmap.sim.exploration import render_depth_frames
 
     t = get_terrain("tiny-v0")
     res = explore(

@@ -7,21 +7,17 @@ import math
 import numpy as np
 import pytest
 
+from locmap.camera import backproject
 from locmap.geometry import apply_transform, se2_compose, se3_from_xyz_rpy
+from locmap.sim.depth_camera import CameraConfig, DepthCamera, camera_extrinsics, depth_to_mm
+from locmap.sim.radio import RadioConfig, RadioModel
 from locmap.sim.registry import DemSpec, WorldSpec
 from locmap.sim.rover import RoverParams
 from locmap.sim.sensors import (
-    CameraConfig,
-    DepthCamera,
     ImuConfig,
     LandmarkConfig,
     OdometryConfig,
-    RadioConfig,
-    RadioModel,
     SensorsConfig,
-    backproject,
-    camera_extrinsics,
-    depth_to_mm,
     imu_readings,
     landmark_observations,
     odometry_increments,

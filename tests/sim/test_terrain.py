@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from locmap.errors import ConfigError, DatasetFormatError, UnknownNameError
+from locmap.sim.dem import load_dem, read_stl
 from locmap.sim.registry import (
     DemSpec,
     WorldSpec,
@@ -16,7 +17,8 @@ from locmap.sim.registry import (
     world_spec,
     world_summary,
 )
-from locmap.sim.terrain import Terrain, crater_profile, get_terrain, load_dem, read_stl
+from locmap.sim.relief import crater_profile
+from locmap.sim.terrain import Terrain, get_terrain
 
 
 def test_registered_worlds():

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import functools
 
-from traversability.synthetic import make_separable_strips, make_synthetic_strips
+from traversability.data.synthetic import make_separable_strips, make_synthetic_strips
 
 
 @functools.cache

@@ -1,0 +1,163 @@
+"""The ``.npz`` file of a :class:`~locmap.heightmap.HeightMap`: writing and checked reading.
+
+Layout (version :data:`~locmap.heightmap.FORMAT_VERSION` = 1): keys ``z`` (rows, cols)
+float32, ``origin_xy`` (2,) float64, ``resolution`` () float64, ``format_version`` () int64
+and ``layer__<name>`` for each layer, in the layer's dtype. Files are written atomically and
+read with ``allow_pickle=False``; :meth:`HeightMap.save <locmap.heightmap.HeightMap.save>`
+and :meth:`HeightMap.load <locmap.heightmap.HeightMap.load>` call the two functions here.
+"""
+
+from __future__ import annotations
+
+import os
+import zipfile
+import zlib
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from locmap._io import atomic_open
+from locmap.errors import DatasetFormatError, InputError
+from locmap.heightmap import FORMAT_VERSION
+from locmap.heightmap_checks import (
+    check_layer,
+    check_origin,
+    check_resolution,
+    check_z,
+    layer_dtype,
+)
+
+if TYPE_CHECKING:
+    from locmap.heightmap import HeightMap
+
+__all__ = ["read_npz", "write_npz"]
+
+_LAYER_PREFIX = "layer__"
+_NPZ_READ_ERRORS = (zipfile.BadZipFile, ValueError, OSError, EOFError, KeyError, zlib.error)
+
+
+def write_npz(hm: HeightMap, path: str | os.PathLike) -> None:
+    """Write ``hm`` to ``path`` as ``.npz``, atomically.
+
+    Parameters
+    ----------
+    hm : HeightMap
+        The map.
+    path : str or os.PathLike
+        Written exactly there (no ``.npz`` suffix is added). If anything fails, a file that
+        was already at ``path`` is left as it was.
+    """
+    arrays = {
+        "z": hm.z,
+        "origin_xy": np.asarray(hm.origin_xy, dtype=np.float64),
+        "resolution": np.asarray(hm.resolution, dtype=np.float64),
+        "format_version": np.asarray(FORMAT_VERSION, dtype=np.int64),
+    }
+    for name, a in hm.layers.items():
+        arrays[_LAYER_PREFIX + name] = a
+    with atomic_open(path, "wb") as f:
+        np.savez(f, **arrays)
+
+
+def read_npz(path: str | os.PathLike, cls: type[HeightMap]) -> HeightMap:
+    """Read a map written by :func:`write_npz`.
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        The file.
+    cls : type
+        :class:`~locmap.heightmap.HeightMap` or a subclass, which is built.
+
+    Returns
+    -------
+    HeightMap
+
+    Raises
+    ------
+    DatasetFormatError
+        If the file is not a readable ``.npz`` archive (truncated, garbage, a bare
+        ``.npy``), a key is missing, the format version is not supported, or an array has
+        the wrong shape, dtype or content. The error names the file and the field.
+    """
+    path = os.fspath(path)
+    try:
+        archive = np.load(path, allow_pickle=False)
+    except FileNotFoundError:
+        raise DatasetFormatError("no such file", path=path) from None
+    except (IsADirectoryError, PermissionError) as exc:
+        raise DatasetFormatError(f"cannot open ({exc.strerror})", path=path) from None
+    except _NPZ_READ_ERRORS as exc:
+        raise DatasetFormatError(
+            f"not a readable .npz archive ({type(exc).__name__}: {exc})", path=path
+        ) from exc
+    if not isinstance(archive, np.lib.npyio.NpzFile):
+        raise DatasetFormatError("not an .npz archive (a single .npy array?)", path=path)
+    with archive:
+        keys = set(archive.files)
+
+        def read(key: str) -> np.ndarray:
+            if key not in keys:
+                raise DatasetFormatError("missing", path=path, field=key)
+            try:
+                return archive[key]
+            except _NPZ_READ_ERRORS as exc:
+                raise DatasetFormatError(
+                    f"cannot read array ({type(exc).__name__}: {exc})", path=path, field=key
+                ) from exc
+
+        def expect(key: str, a: np.ndarray, shape: tuple | None, kinds: str) -> None:
+            if a.dtype.kind not in kinds:
+                raise DatasetFormatError(f"wrong dtype {a.dtype}", path=path, field=key)
+            if shape is not None and a.shape != shape:
+                raise DatasetFormatError(
+                    f"wrong shape {a.shape}, expected {shape}", path=path, field=key
+                )
+
+        version = read("format_version")
+        expect("format_version", version, (), "iu")
+        if int(version) != FORMAT_VERSION:
+            raise DatasetFormatError(
+                f"unsupported version {int(version)} (this reader knows {FORMAT_VERSION})",
+                path=path,
+                field="format_version",
+            )
+        z = read("z")
+        if z.dtype != np.float32:
+            raise DatasetFormatError(
+                f"wrong dtype {z.dtype}, expected float32", path=path, field="z"
+            )
+        origin = read("origin_xy")
+        expect("origin_xy", origin, (2,), "f")
+        resolution = read("resolution")
+        expect("resolution", resolution, (), "f")
+        layers = {}
+        for key in sorted(keys):
+            if not key.startswith(_LAYER_PREFIX):
+                continue
+            name = key[len(_LAYER_PREFIX) :]
+            a = read(key)
+            if a.dtype != layer_dtype(name):
+                raise DatasetFormatError(
+                    f"wrong dtype {a.dtype}, expected {layer_dtype(name)}",
+                    path=path,
+                    field=key,
+                )
+            layers[name] = a
+
+    checked: dict[str, Any] = {}
+    for key, check, value in (
+        ("z", check_z, z),
+        ("origin_xy", check_origin, origin),
+        ("resolution", check_resolution, resolution),
+    ):
+        try:
+            checked[key] = check(value)
+        except InputError as exc:
+            raise DatasetFormatError(str(exc), path=path, field=key) from exc
+    for name, a in layers.items():
+        try:
+            check_layer(name, a, checked["z"].shape)
+        except InputError as exc:
+            raise DatasetFormatError(str(exc), path=path, field=_LAYER_PREFIX + name) from exc
+    return cls(checked["z"], checked["origin_xy"], checked["resolution"], layers)

@@ -1,0 +1,358 @@
+"""The study's configuration: what a study sweeps, and its resolution into stage configs.
+
+A :class:`StudyConfig` names worlds, localizers (:class:`LocalizerSpec`), seeds, models
+(:class:`ModelSpec`) and the trials (:class:`TrialsConfig`); :func:`resolve_study` checks
+every name and parameter against the domain packages before any work starts.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any, Literal
+
+from locmap.errors import ConfigError
+
+__all__ = [
+    "DEMO_LOCALIZERS",
+    "TABLE_COLUMNS",
+    "TRUE_MAP",
+    "LocalizerSpec",
+    "ModelSpec",
+    "StudyConfig",
+    "TrialsConfig",
+    "localizer_family",
+    "resolve_study",
+]
+
+#: Label (and family) of the world's own truth map when a study scores it.
+TRUE_MAP = "true-map"
+
+
+@dataclass(frozen=True)
+class LocalizerSpec:
+    """One localizer of a study.
+
+    Parameters
+    ----------
+    label : str
+        Name in tables and plots (unique within a study).
+    name : str
+        Registered localizer name (``locmap localizers``).
+    params : dict
+        Its parameters.
+    family : str
+        Line of the accuracy-vs-ATE plots; empty = derived from ``name``
+        (:func:`localizer_family`).
+    """
+
+    label: str
+    name: str
+    params: dict[str, float | int | str | bool] = field(default_factory=dict)
+    family: str = ""
+
+    def family_name(self) -> str:
+        """The line this localizer draws in the accuracy-vs-ATE plots."""
+        return self.family or localizer_family(self.name)
+
+
+def localizer_family(name: str) -> str:
+    """The plot family of a registered localizer: its ``family`` (slam, rssi) or its name."""
+    from locmap.localization import localizer_family as family
+
+    return family(name)
+
+
+@dataclass(frozen=True)
+class ModelSpec:
+    """A CNN of a study, trained per map for each of its tasks.
+
+    Parameters
+    ----------
+    label : str
+        Name in tables (default: the model name).
+    model : str
+        Registered network (``traversability.learn.models.available_models``).
+    tasks : tuple of {"classification", "regression"}
+    train : dict
+        Fields of :class:`traversability.learn.train.TrainConfig` (epochs, lr, batch_size,
+        max_time_s, ...); ``model``, ``task`` and ``seed`` are set by the study.
+    """
+
+    model: str = "compact"
+    label: str = ""
+    tasks: tuple[str, ...] = ("classification", "regression")
+    train: dict[str, Any] = field(default_factory=dict)
+
+    def name(self) -> str:
+        """The model's name in tables: its label, else the model name."""
+        return self.label or self.model
+
+
+@dataclass(frozen=True)
+class TrialsConfig:
+    """The physics trials of each world (collected once, shared by every map).
+
+    Parameters
+    ----------
+    max_trials : int or None
+        The first trials of the world's plan only; None = the whole plan.
+    params : dict
+        Fields of :class:`traversability.data.trials.TrialParams`.
+    shard_size : int
+        Trials per resumable shard.
+    """
+
+    max_trials: int | None = None
+    params: dict[str, Any] = field(default_factory=dict)
+    shard_size: int = 64
+
+
+#: The localizers of the demo study (study-demo.toml spells the same out).
+DEMO_LOCALIZERS: tuple[LocalizerSpec, ...] = (
+    LocalizerSpec("ground-truth", "ground-truth"),
+    LocalizerSpec("dead-reckoning", "dead-reckoning"),
+    LocalizerSpec(
+        "perturbed(0.01)", "perturbed-truth", {"drift_xy_per_m": 0.01, "drift_yaw_per_m": 0.001}
+    ),
+    LocalizerSpec(
+        "perturbed(0.03)", "perturbed-truth", {"drift_xy_per_m": 0.03, "drift_yaw_per_m": 0.003}
+    ),
+    LocalizerSpec(
+        "perturbed(0.10)", "perturbed-truth", {"drift_xy_per_m": 0.10, "drift_yaw_per_m": 0.01}
+    ),
+    LocalizerSpec("ekf-slam", "ekf-slam"),
+    LocalizerSpec("fastslam2", "fastslam2"),
+    LocalizerSpec("isam2", "isam2"),
+    LocalizerSpec("rssi-epfpg", "rssi-epfpg"),
+)
+
+
+def _demo_explore() -> dict[str, Any]:
+    # locmap/sim/presets/explore-quick.toml: lanes twice the swath apart, a keyframe per metre, the
+    # RSSI survey on (rssi-* localizers train on it)
+    return {
+        "mode": "kinematic",
+        "speed_m_s": 1.2,
+        "lane_spacing_m": 3.0,
+        "keyframe_distance_m": 1.0,
+        "keyframe_angle_rad": 0.35,
+        "sensors": {"landmarks": {"rate_hz": 5.0}},
+        "survey": {"enabled": True, "lane_spacing_m": 4.0},
+    }
+
+
+def _demo_models() -> tuple[ModelSpec, ...]:
+    # ~430 training strips with ~8 % failures: early stopping on a 43-strip validation part
+    # is noise, so the demo trains its full 25 epochs (the best validation loss is still kept)
+    return (ModelSpec("compact", train={"epochs": 25, "patience": 25, "lr": 1e-3}),)
+
+
+@dataclass(frozen=True)
+class StudyConfig:
+    """A study (TOML: see ``data/configs/study-*.toml``; the defaults are study-demo).
+
+    Parameters
+    ----------
+    name : str
+        Results go to ``<results>/<name>/``.
+    worlds : tuple of str
+        World ids (``locmap worlds``) or world TOML files.
+    seeds : tuple of int
+        One exploration log per (world, seed); the seed also drives the localizers and the
+        training.
+    localizers : tuple of LocalizerSpec
+    true_map : bool
+        Also score the world's true height map (ATE and map error 0).
+    explore : dict
+        Fields of :class:`locmap.sim.ExploreConfig`.
+    map : dict
+        Fields of :class:`mapping.build.MapConfig`.
+    trials : TrialsConfig
+    strip_method : {"bilinear", "clough-tocher"}
+        How strips are resampled from a map. Bilinear by default: the maps are already
+        on a 5 cm grid (the strips' own), where both agree to a fraction of the cell's
+        height noise, and Clough-Tocher costs ~0.13 s per strip.
+    models : tuple of ModelSpec
+    baselines : tuple of str
+        Names of ``traversability.learn.baselines.BASELINES`` (each fitted ordinary and optimal).
+    split : {"stratified", "region"}
+        The trial split shared by every map.
+    test_fraction, split_seed, region_block_m
+        Its parameters.
+    workers : int
+        Processes for the chains and the trials (2: the 2-core machine the demo is sized
+        for).
+    scheduler : str or None
+        Dask scheduler address (``tcp://host:8786``) or "local-cluster" (a LocalCluster).
+    """
+
+    name: str = "study-demo"
+    worlds: tuple[str, ...] = ("lunar-small-v0",)
+    seeds: tuple[int, ...] = (0,)
+    localizers: tuple[LocalizerSpec, ...] = DEMO_LOCALIZERS
+    true_map: bool = False
+    explore: dict[str, Any] = field(default_factory=_demo_explore)
+    map: dict[str, Any] = field(default_factory=lambda: {"resolution": 0.05, "fill": True})
+    trials: TrialsConfig = field(default_factory=TrialsConfig)
+    strip_method: Literal["bilinear", "clough-tocher"] = "bilinear"
+    models: tuple[ModelSpec, ...] = field(default_factory=_demo_models)
+    baselines: tuple[str, ...] = ("max-height", "mean-height", "upd", "roughness")
+    split: Literal["stratified", "region"] = "stratified"
+    test_fraction: float = 0.2
+    split_seed: int = 0
+    region_block_m: float = 20.0
+    workers: int = 2
+    scheduler: str | None = None
+
+
+#: Columns of ``table.csv`` (one row per world, seed, localizer, method and fit).
+TABLE_COLUMNS: tuple[str, ...] = (
+    "world",
+    "seed",
+    "localizer",
+    "family",
+    "method",
+    "kind",
+    "fit",
+    "ate_rmse_m",
+    "ate_max_m",
+    "yaw_rmse_rad",
+    "rpe_5m_m",
+    "map_rmse_m",
+    "map_bias_m",
+    "map_p95_m",
+    "coverage",
+    "z_rmse_m",
+    "strip_rmse_m",
+    "strip_offset_m",
+    "strip_coverage",
+    "accuracy",
+    "balanced_accuracy",
+    "auc",
+    "positive_rate",
+    "n_test",
+    "time_rmse_s",
+    "time_mae_s",
+    "time_rmse_mean_s",
+)
+
+
+@dataclass
+class _Resolved:
+    """A study's configuration turned into the domain packages' typed configs."""
+
+    config: StudyConfig
+    explore: Any  # ExploreConfig
+    map: Any  # MapConfig
+    trial_params: Any  # TrialParams
+    train: dict  # (model label, task) -> TrainConfig without the seed
+
+
+def resolve_study(config: StudyConfig) -> _Resolved:
+    """Check every name and parameter of a study before anything runs.
+
+    Raises
+    ------
+    ConfigError, UnknownNameError
+        Naming the field (``localizers[2].name``, ``models[0].train.epochs``, ...).
+    """
+    from locmap.config import from_dict, to_dict
+    from locmap.errors import UnknownNameError
+    from locmap.localization import available_localizers, localizer_info
+
+    if not isinstance(config, StudyConfig):
+        raise ConfigError(f"expected a StudyConfig, got {type(config).__name__}")
+    if not config.name or "/" in config.name or config.name.startswith("."):
+        raise ConfigError(f"name: {config.name!r} is not a folder name")
+    if not config.worlds:
+        raise ConfigError("worlds: a study needs at least one world")
+    if not config.seeds:
+        raise ConfigError("seeds: a study needs at least one seed")
+    if not config.localizers and not config.true_map:
+        raise ConfigError("localizers: none given and true_map is false: nothing to score")
+    if config.workers < 1:
+        raise ConfigError(f"workers: expected >= 1, got {config.workers}")
+    from locmap.parallel import check_scheduler
+
+    check_scheduler(config.scheduler)  # a bad address fails now, not after the trials
+    if not 0.0 < config.test_fraction < 1.0:
+        raise ConfigError(f"test_fraction: expected in (0, 1), got {config.test_fraction}")
+    from locmap.sim.registry import world_spec
+
+    for i, w in enumerate(config.worlds):
+        try:
+            world_spec(w)
+        except UnknownNameError as exc:
+            raise UnknownNameError(f"worlds[{i}]: {exc}") from None
+    labels = [s.label for s in config.localizers]
+    dup = sorted({x for x in labels if labels.count(x) > 1})
+    if dup:
+        raise ConfigError(f"localizers: labels must be unique, repeated: {dup}")
+    if TRUE_MAP in labels:
+        raise ConfigError(f"localizers: the label {TRUE_MAP!r} is reserved for true_map")
+    names = available_localizers()
+    for i, spec in enumerate(config.localizers):
+        if spec.name not in names:
+            import difflib
+
+            near = difflib.get_close_matches(spec.name, names, n=1)
+            hint = f"; did you mean {near[0]!r}?" if near else ""
+            raise UnknownNameError(
+                f"localizers[{i}].name: unknown localizer {spec.name!r}{hint} "
+                f"(known: {', '.join(names)})"
+            )
+        known = localizer_info(spec.name)["params"]
+        extra = sorted(set(spec.params) - set(known))
+        if extra:
+            raise ConfigError(
+                f"localizers[{i}].params: {spec.name} has no parameter(s) {extra} "
+                f"(known: {sorted(known)})"
+            )
+    from locmap.sim.explore_config import ExploreConfig
+    from mapping.build import MapConfig
+    from traversability.data.trials import TrialParams
+    from traversability.learn.baselines import BASELINES
+    from traversability.learn.models import available_models
+    from traversability.learn.train import TrainConfig
+
+    explore = from_dict(ExploreConfig, config.explore, source="explore")
+    map_cfg = from_dict(MapConfig, config.map, source="map")
+    trial_params = from_dict(TrialParams, config.trials.params, source="trials.params")
+    if config.trials.max_trials is not None and config.trials.max_trials < 1:
+        raise ConfigError(f"trials.max_trials: expected >= 1, got {config.trials.max_trials}")
+    for i, b in enumerate(config.baselines):
+        if b not in BASELINES:
+            raise UnknownNameError(
+                f"baselines[{i}]: unknown baseline {b!r} (known: {', '.join(BASELINES)})"
+            )
+    train: dict = {}
+    models = available_models()
+    seen = set()
+    for i, m in enumerate(config.models):
+        if m.model not in models:
+            raise UnknownNameError(
+                f"models[{i}].model: unknown model {m.model!r} (known: {', '.join(models)})"
+            )
+        if m.name() in seen:
+            raise ConfigError(f"models[{i}]: label {m.name()!r} repeated")
+        seen.add(m.name())
+        if not m.tasks:
+            raise ConfigError(f"models[{i}].tasks: at least one task")
+        for task in m.tasks:
+            if task not in ("classification", "regression"):
+                raise ConfigError(
+                    f"models[{i}].tasks: expected classification or regression, got {task!r}"
+                )
+            for key in ("model", "task", "seed"):
+                if key in m.train:
+                    raise ConfigError(f"models[{i}].train.{key}: set by the study, remove it")
+            cfg = from_dict(
+                TrainConfig,
+                {**m.train, "model": m.model, "task": task},
+                source=f"models[{i}].train",
+            )
+            cfg.validate()
+            train[(m.name(), task)] = cfg
+    # the resolved configs are hashed into the cache keys: make sure they serialise
+    to_dict(explore), to_dict(map_cfg), to_dict(trial_params)
+    return _Resolved(config, explore, map_cfg, trial_params, train)

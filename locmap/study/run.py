@@ -1,0 +1,329 @@
+"""Running a study: worlds x localizers x seeds -> maps -> traversability, every stage cached.
+
+For each world the trials (labels) are collected once on the true terrain; for each world
+and seed one exploration log is simulated and shared by the localizers. Then, for every
+(world, seed, localizer)::
+
+    log --localize--> trajectory --map--> HeightMap --cut at the trial starts--> StripDataset
+        --train / fit on the same trial split--> models and baselines --> metrics
+
+and the row of metrics: ATE / RPE, map RMSE / bias / coverage against the world's truth,
+accuracy / balanced accuracy / AUC and the traversal-time RMSE of every model and baseline.
+With ``true_map = true`` the world's own truth map is scored as well (the thesis setting).
+
+Every stage is a folder of :class:`~locmap.study.cache.StageCache` keyed by the hash of its inputs
+(its resolved configuration and the keys of the stages it reads), so a re-run recomputes
+only what changed and a crashed study resumes; each folder's ``_stage.json`` carries the
+inputs that made it. The (world, seed, localizer) chains run through
+:func:`locmap.parallel.map_tasks`: serial, local processes, or a Dask cluster (the cache
+folder must then be on a file system the workers share).
+
+This module and :mod:`locmap.cli` are the only places that know every domain package
+(DESIGN.md); the domain imports happen inside the functions, so importing it stays cheap.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import time
+from collections import Counter
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from locmap.study.cache import StageCache
+
+__all__ = ["StudyResult", "run_study"]
+
+from locmap.study.config import (
+    TABLE_COLUMNS,
+    TRUE_MAP,
+    LocalizerSpec,
+    StudyConfig,
+    _Resolved,
+    resolve_study,
+)
+from locmap.study.stages import (
+    _progress_on,
+    _stage_baselines,
+    _stage_explore,
+    _stage_localize,
+    _stage_map,
+    _stage_model,
+    _stage_strips,
+    _stage_trials,
+    _stage_truth,
+)
+
+
+@dataclass
+class StudyResult:
+    """What :func:`run_study` returns.
+
+    Attributes
+    ----------
+    rows : list of dict
+        The rows of ``table.csv`` (:data:`TABLE_COLUMNS`).
+    out_dir : Path
+    files : dict of str to Path
+        ``table``, ``summary``, ``timings``, ``config`` and each plot.
+    summary : str
+        The Markdown summary table.
+    cache_hits, cache_misses : dict of str to int
+        Per stage, over the whole run (all workers).
+    seconds : float
+    """
+
+    rows: list
+    out_dir: Path
+    files: dict
+    summary: str
+    cache_hits: dict
+    cache_misses: dict
+    seconds: float
+
+
+# ----------------------------------------------------------------------------- the stages
+
+
+@dataclass(frozen=True)
+class _Chain:
+    """One (world, seed, localizer) of a study: everything a worker needs."""
+
+    world: str
+    seed: int
+    spec: LocalizerSpec | None  # None: the world's true map
+    explore_dir: str | None
+    trials_dir: str
+    truth_dir: str
+    truth_strips_dir: str
+    cache_root: str
+    resolved: _Resolved
+    torch_threads: int | None
+
+
+def _run_chain(chain: _Chain) -> dict:
+    """Localize, map, cut strips, train and score; returns rows and cache counters."""
+    if chain.torch_threads:
+        import torch
+
+        torch.set_num_threads(chain.torch_threads)
+    cache = StageCache(chain.cache_root)
+    res = chain.resolved
+    trials_dir, truth_dir = Path(chain.trials_dir), Path(chain.truth_dir)
+    truth_strips_dir = Path(chain.truth_strips_dir)
+    base: dict[str, Any] = {"world": chain.world, "seed": chain.seed}
+    timings: dict[str, float] = {}
+    if chain.spec is None:
+        label = TRUE_MAP
+        base.update(localizer=label, family=TRUE_MAP)
+        base.update(
+            ate_rmse_m=0.0, ate_max_m=0.0, yaw_rmse_rad=0.0, rpe_5m_m=0.0, map_rmse_m=0.0,
+            map_bias_m=0.0, map_p95_m=0.0, coverage=1.0, z_rmse_m=0.0, strip_rmse_m=0.0,
+            strip_offset_m=0.0, strip_coverage=1.0,
+        )  # fmt: skip
+        map_dir, map_file = truth_dir, "truth.npz"
+        trajectory = None
+    else:
+        spec = chain.spec
+        label = spec.label
+        base.update(localizer=label, family=spec.family_name())
+        explore_dir = Path(chain.explore_dir)
+        loc_dir = _stage_localize(cache, explore_dir, spec, chain.seed)
+        loc = cache.record(loc_dir)["result"]
+        map_dir = _stage_map(cache, explore_dir, loc_dir, truth_dir, res)
+        mp = cache.record(map_dir)["result"]
+        map_file = "map.npz"
+        trajectory = str(loc_dir / "trajectory.tum")
+        for k in ("ate_rmse_m", "ate_max_m", "yaw_rmse_rad", "rpe_5m_m"):
+            base[k] = loc[k]
+        for k in ("map_rmse_m", "map_bias_m", "map_p95_m", "coverage", "z_rmse_m"):
+            base[k] = mp[k]
+        timings.update(localize_s=loc["seconds"], map_s=mp["seconds"])
+    if chain.spec is None:
+        strips_dir = truth_strips_dir
+    else:
+        strips_dir = _stage_strips(
+            cache, map_dir, map_file, trials_dir, label, res, truth_strips_dir
+        )
+        st = cache.record(strips_dir)["result"]
+        for k in ("strip_rmse_m", "strip_offset_m", "strip_coverage"):
+            base[k] = st.get(k)
+        timings["strips_s"] = st["seconds"]
+    method_rows: list[dict] = []
+    for (model_label, _task), train_cfg in res.train.items():
+        model_dir = _stage_model(cache, strips_dir, train_cfg, chain.seed, res, model_label)
+        row = cache.record(model_dir)["result"]
+        method_rows.append(row)
+        timings[f"train_{model_label}_{_task}_s"] = row["training"]["train_seconds"]
+    if res.config.baselines:
+        bl_dir = _stage_baselines(cache, strips_dir, chain.seed, res)
+        method_rows.extend(cache.record(bl_dir)["result"])
+    rows = [{**base, **r} for r in _merge_tasks(method_rows)]
+    return {
+        "rows": rows,
+        "timings": {**base, **timings},
+        "map": str(map_dir / map_file),
+        "strips": str(strips_dir / "strips.h5"),
+        "trajectory": trajectory,
+        "hits": dict(cache.hits),
+        "misses": dict(cache.misses),
+    }
+
+
+def _merge_tasks(method_rows: list[dict]) -> list[dict]:
+    """One row per (method, fit) with the classification and regression scores side by side."""
+    merged: dict[tuple, dict] = {}
+    for r in method_rows:
+        key = (r["model"], r.get("fit", "trained"))
+        m = merged.setdefault(
+            key,
+            {"method": r["model"], "kind": r.get("kind", "cnn"), "fit": r.get("fit", "trained")},
+        )
+        if r["task"] == "classification":
+            for k in ("accuracy", "balanced_accuracy", "auc", "positive_rate"):
+                m[k] = r.get(k)
+            m["n_test"] = r.get("n")
+        else:
+            m["time_rmse_s"] = r.get("rmse_s")
+            m["time_mae_s"] = r.get("mae_s")
+            m["time_rmse_mean_s"] = r.get("rmse_mean_s")
+    return list(merged.values())
+
+
+# ------------------------------------------------------------------------------- the study
+
+
+def run_study(
+    config: StudyConfig | None = None,
+    results_dir: str | os.PathLike = "results",
+    *,
+    cache_dir: str | os.PathLike | None = None,
+    progress: bool | None = None,
+) -> StudyResult:
+    """Run a study (or resume it), write its table, summary and plots.
+
+    Parameters
+    ----------
+    config : StudyConfig, optional
+        Default: the demo study.
+    results_dir : path
+        Outputs go to ``results_dir/<config.name>/``.
+    cache_dir : path, optional
+        Stage cache (default ``results_dir/cache``, shared by the studies there).
+    progress : bool, optional
+        Progress bars; default: when stderr is a terminal.
+
+    Returns
+    -------
+    StudyResult
+    """
+    from locmap.config import save_resolved_config
+    from locmap.parallel import map_tasks
+
+    t_start = time.perf_counter()
+    config = config or StudyConfig()
+    res = resolve_study(config)  # every name and parameter is checked before any work
+    show = _progress_on(progress)
+    out = Path(results_dir) / config.name
+    out.mkdir(parents=True, exist_ok=True)
+    cache = StageCache(cache_dir if cache_dir is not None else Path(results_dir) / "cache")
+    cache.clean_partial()
+    save_resolved_config(config, out)
+    hits, misses = Counter(), Counter()
+    serial = config.workers == 1 and config.scheduler is None
+    chains: list[_Chain] = []
+    worlds_info: dict[str, dict] = {}
+    n_cpu = os.cpu_count() or 1
+    threads = None if serial else max(1, n_cpu // config.workers)
+    for world in config.worlds:
+        _say(show, f"[{config.name}] {world}: trials")
+        trials_dir = _stage_trials(cache, world, res, show)
+        truth_dir = _stage_truth(cache, world)
+        # in this process, so the Clough-Tocher path may use the workers
+        truth_strips_dir = _stage_strips(
+            cache, truth_dir, "truth.npz", trials_dir, TRUE_MAP, res, None, config.workers
+        )
+        worlds_info[world] = {
+            "trials": trials_dir,
+            "truth": truth_dir,
+            "truth_strips": truth_strips_dir,
+            "explore": {},
+        }
+        for seed in config.seeds:
+            explore_dir = None
+            if config.localizers:
+                _say(show, f"[{config.name}] {world}: exploration, seed {seed}")
+                explore_dir = _stage_explore(cache, world, seed, res, show)
+                worlds_info[world]["explore"][seed] = explore_dir
+            specs: list[LocalizerSpec | None] = [None] if config.true_map else []
+            specs += list(config.localizers)
+            for spec in specs:
+                chains.append(
+                    _Chain(
+                        world=world,
+                        seed=seed,
+                        spec=spec,
+                        explore_dir=str(explore_dir) if explore_dir else None,
+                        trials_dir=str(trials_dir),
+                        truth_dir=str(truth_dir),
+                        truth_strips_dir=str(truth_strips_dir),
+                        cache_root=str(cache.root),
+                        resolved=res,
+                        torch_threads=threads,
+                    )
+                )
+    hits.update(cache.hits)
+    misses.update(cache.misses)
+    outcomes = map_tasks(
+        _run_chain,
+        chains,
+        workers=config.workers,
+        scheduler=config.scheduler,
+        progress=show,
+        desc=f"{config.name}: localize, map, train",
+    )
+    rows, timings = [], []
+    for o in outcomes:
+        rows.extend(o["rows"])
+        timings.append(o["timings"])
+        hits.update(o["hits"])
+        misses.update(o["misses"])
+    rows = [{c: r.get(c) for c in TABLE_COLUMNS} for r in rows]
+    from locmap.study import report as study_report
+
+    files = {"config": out / "config.resolved.toml"}
+    files["table"] = study_report.write_csv(out / "table.csv", rows, TABLE_COLUMNS)
+    files["timings"] = study_report.write_csv(out / "timings.csv", timings)
+    summary = study_report.summary_markdown(rows, config)
+    files["plots"] = study_report.write_plots(out, rows, outcomes, worlds_info, config)
+    seconds = time.perf_counter() - t_start
+    cache_line = (
+        f"cache: {sum(hits.values())} stages reused, {sum(misses.values())} computed "
+        f"({json.dumps(dict(sorted(misses.items())))} computed)"
+    )
+    from locmap._io import atomic_write_text
+
+    atomic_write_text(
+        out / "summary.md",
+        f"# Study {config.name}\n\n{summary}\n\n{cache_line}; {seconds:.0f} s.\n\n"
+        + "".join(f"![{k}]({Path(v).name})\n" for k, v in files["plots"].items()),
+    )
+    files["summary"] = out / "summary.md"
+    return StudyResult(
+        rows=rows,
+        out_dir=out,
+        files=files,
+        summary=summary,
+        cache_hits=dict(hits),
+        cache_misses=dict(misses),
+        seconds=seconds,
+    )
+
+
+def _say(show: bool, text: str) -> None:
+    if show:
+        from tqdm import tqdm
+
+        tqdm.write(text)

@@ -1,0 +1,364 @@
+"""The cached stages of a study.
+
+Trials, truth, exploration, localization, map, strips, models and baselines: each a
+:class:`~locmap.study.cache.StageCache` folder keyed by its inputs.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import time
+from pathlib import Path
+
+import numpy as np
+
+from locmap.errors import ConfigError
+from locmap.study.cache import StageCache
+from locmap.study.config import LocalizerSpec, StudyConfig, _Resolved
+
+
+def _jsonable(obj):
+    from traversability.learn.report import jsonable
+
+    return jsonable(obj)
+
+
+def _cfg_dict(obj) -> dict:
+    from locmap.config import to_dict
+
+    return to_dict(obj)
+
+
+def _progress_on(progress: bool | None) -> bool:
+    import sys
+
+    return sys.stderr.isatty() if progress is None else bool(progress)
+
+
+def _stage_trials(cache: StageCache, world: str, res: _Resolved, progress: bool) -> Path:
+    """Collect (or resume) the world's trials; the shards live outside the stage folder."""
+    cfg = res.config
+    inputs = {
+        "world": world,
+        "max_trials": cfg.trials.max_trials,
+        "params": _cfg_dict(res.trial_params),
+    }
+
+    def compute(folder: Path):
+        import shutil
+
+        from traversability.data.collection import collect_world
+        from traversability.data.trialset_io import write_trialset
+
+        # a crash mid-collection keeps its finished shards here and resumes from them
+        work = cache.root / "trials-work" / StageCache.key("trials", inputs)
+        ts = collect_world(
+            world,
+            work,
+            workers=cfg.workers,
+            scheduler=cfg.scheduler,
+            resume=True,
+            max_trials=cfg.trials.max_trials,
+            progress=progress,
+            params=res.trial_params,
+            shard_size=cfg.trials.shard_size,
+        )
+        write_trialset(folder / "trials.h5", ts)
+        shutil.rmtree(work, ignore_errors=True)
+        return {
+            "n_trials": len(ts),
+            "success_rate": float(np.mean(ts.success)) if len(ts) else math.nan,
+        }
+
+    return cache.run("trials", inputs, compute)
+
+
+def _stage_truth(cache: StageCache, world: str) -> Path:
+    def compute(folder: Path):
+        from locmap.sim.terrain import get_terrain
+
+        hm = get_terrain(world).truth()
+        hm.save(folder / "truth.npz")
+        return {"shape": list(hm.shape), "resolution": hm.resolution}
+
+    return cache.run("truth", {"world": world}, compute)
+
+
+def _stage_explore(cache: StageCache, world: str, seed: int, res: _Resolved, progress) -> Path:
+    inputs = {"world": world, "seed": seed, "explore": _cfg_dict(res.explore)}
+
+    def compute(folder: Path):
+        from locmap.sensorlog import write_sensorlog
+        from locmap.sim.exploration import explore
+
+        result = explore(world, seed, res.explore, progress=progress)
+        write_sensorlog(folder / "log.h5", result.log)
+        np.save(folder / "route.npy", np.asarray(result.route, np.float64), allow_pickle=False)
+        return _jsonable(result.stats)
+
+    return cache.run("explore", inputs, compute)
+
+
+def _stage_localize(cache: StageCache, explore_dir: Path, spec: LocalizerSpec, seed: int) -> Path:
+    inputs = {"explore": explore_dir.name, "name": spec.name, "params": spec.params, "seed": seed}
+
+    def compute(folder: Path):
+        from locmap.localization import make_localizer, run_localizer
+        from locmap.metrics import ate, rpe
+        from locmap.sensorlog import read_sensorlog
+        from locmap.trajectory import write_tum
+
+        log = read_sensorlog(explore_dir / "log.h5", frames=False)
+        loc = make_localizer(spec.name, log=log, **spec.params)
+        t0 = time.perf_counter()
+        traj, covs = run_localizer(log, loc, seed=seed, progress=False)
+        seconds = time.perf_counter() - t0
+        write_tum(
+            folder / "trajectory.tum",
+            traj,
+            header=f"{spec.name} {json.dumps(spec.params, sort_keys=True)} seed={seed}",
+        )
+        np.save(folder / "covariances.npy", np.asarray(covs, np.float64), allow_pickle=False)
+        truth = log.truth_trajectory()
+        a = ate(traj, truth)
+        rpe_5m = (
+            rpe(traj, truth, delta=5.0, delta_unit="m").translation.rmse
+            if truth.path_length() > 5.0
+            else math.nan
+        )
+        return _jsonable(
+            {
+                "ate_rmse_m": a.translation.rmse,
+                "ate_max_m": a.translation.max,
+                "yaw_rmse_rad": a.yaw.rmse,
+                "rpe_5m_m": rpe_5m,
+                "seconds": seconds,
+                "ms_per_step": 1e3 * seconds / max(log.n_steps, 1),
+            }
+        )
+
+    return cache.run("localize", inputs, compute)
+
+
+def _stage_map(
+    cache: StageCache, explore_dir: Path, loc_dir: Path, truth_dir: Path, res: _Resolved
+) -> Path:
+    inputs = {
+        "explore": explore_dir.name,
+        "localize": loc_dir.name,
+        "truth": truth_dir.name,
+        "map": _cfg_dict(res.map),
+    }
+
+    def compute(folder: Path):
+        from locmap.heightmap import HeightMap
+        from locmap.sensorlog import read_sensorlog
+        from locmap.trajectory import read_tum
+        from mapping.build import build_map
+        from mapping.metrics import map_error
+
+        log = read_sensorlog(explore_dir / "log.h5")
+        traj = read_tum(loc_dir / "trajectory.tum")
+        covs = np.load(loc_dir / "covariances.npy", allow_pickle=False)
+        t0 = time.perf_counter()
+        built = build_map(log, traj, res.map, covariances=covs, progress=False)
+        seconds = time.perf_counter() - t0
+        built.height_map.save(folder / "map.npz")
+        # the height of the poses the frames were placed with (planar localizers: lifted from
+        # odometry and the IMU), against the truth: what a planar ATE does not see
+        z_true = np.interp(built.trajectory.t, log.t, log.truth_xyz[:, 2])
+        z_rmse = float(np.sqrt(np.mean((built.trajectory.xyz[:, 2] - z_true) ** 2)))
+        truth = HeightMap.load(truth_dir / "truth.npz")
+        err = map_error(built.height_map, truth, include_filled=False)
+        var = built.height_map.layers.get("variance")
+        sigma = (
+            float(np.sqrt(np.nanmean(var)))
+            if var is not None and np.isfinite(var).any()
+            else math.nan
+        )
+        return _jsonable(
+            {
+                "map_rmse_m": err.rmse,
+                "map_bias_m": err.bias,
+                "map_p95_m": err.p95_abs,
+                "coverage": err.coverage,
+                "map_sigma_m": sigma,
+                "z_rmse_m": z_rmse,
+                "seconds": seconds,
+            }
+        )
+
+    return cache.run("map", inputs, compute)
+
+
+def _stage_strips(
+    cache: StageCache,
+    map_dir: Path,
+    map_file: str,
+    trials_dir: Path,
+    label: str,
+    res: _Resolved,
+    truth_strips_dir: Path | None = None,
+    workers: int = 1,
+) -> Path:
+    inputs = {
+        "map": map_dir.name,
+        "map_file": map_file,
+        "trials": trials_dir.name,
+        "method": res.config.strip_method,
+        "truth_strips": truth_strips_dir.name if truth_strips_dir is not None else None,
+    }
+
+    def compute(folder: Path):
+        from locmap.heightmap import HeightMap
+        from traversability.data.collection import strips_from_trials
+        from traversability.data.dataset_io import write_strip_dataset
+        from traversability.data.geometry import count_unknown
+        from traversability.data.trialset_io import read_trialset
+
+        ts = read_trialset(trials_dir / "trials.h5")
+        hm = HeightMap.load(map_dir / map_file)
+        t0 = time.perf_counter()
+        ds = strips_from_trials(
+            ts,
+            hm,
+            method=res.config.strip_method,
+            map_id=map_dir.name,
+            localizer=label,
+            workers=workers,
+        )
+        seconds = time.perf_counter() - t0
+        write_strip_dataset(folder / "strips.h5", ds)
+        unknown = count_unknown(ds.strips) if len(ds) else np.zeros(0)
+        out = {
+            "n": len(ds),
+            "seconds": seconds,
+            "unknown_fraction": float(np.mean(unknown) / (170 * 80)) if len(ds) else math.nan,
+        }
+        if truth_strips_dir is not None:
+            from traversability.data.dataset_io import read_strip_dataset
+
+            out.update(strip_errors(ds.strips, read_strip_dataset(truth_strips_dir / "strips.h5")))
+        return out
+
+    return cache.run("strips", inputs, compute)
+
+
+def strip_errors(strips: np.ndarray, truth, *, min_known: float = 0.5) -> dict:
+    """How the strips of a map differ from the same strips of the true map.
+
+    A model sees a strip relative to its start height
+    (:func:`traversability.data.normalize.normalize_strips`), so a height offset common to the
+    whole strip does not change what it sees. ``strip_rmse_m`` is therefore the RMSE after
+    removing each strip's mean difference (averaged over the strips with at least
+    ``min_known`` of their cells known in both), ``strip_offset_m`` the RMS of those means,
+    ``strip_coverage`` the mean known fraction.
+
+    Parameters
+    ----------
+    strips : (N, 170, 80) float32
+    truth : StripDataset
+        Strips of the same trials cut from the world's truth.
+    """
+    t = truth.strips
+    if strips.shape != t.shape:
+        raise ConfigError(f"strip_errors: {strips.shape} strips against {t.shape} truth strips")
+    n = len(strips)
+    if n == 0:
+        return {"strip_rmse_m": math.nan, "strip_offset_m": math.nan, "strip_coverage": math.nan}
+    d = (strips.astype(np.float64) - t).reshape(n, -1)
+    known = np.isfinite(d)
+    frac = known.mean(axis=1)
+    use = frac >= min_known
+    if not np.any(use):
+        return {"strip_rmse_m": math.nan, "strip_offset_m": math.nan,
+                "strip_coverage": float(frac.mean())}  # fmt: skip
+    du = np.where(known[use], d[use], np.nan)
+    mean = np.nanmean(du, axis=1)
+    rmse = np.sqrt(np.nanmean((du - mean[:, None]) ** 2, axis=1))
+    return {
+        "strip_rmse_m": float(rmse.mean()),
+        "strip_offset_m": float(np.sqrt(np.mean(mean**2))),
+        "strip_coverage": float(frac.mean()),
+    }
+
+
+def _split_inputs(cfg: StudyConfig) -> dict:
+    return {
+        "kind": cfg.split,
+        "test_fraction": cfg.test_fraction,
+        "seed": cfg.split_seed,
+        "block_m": cfg.region_block_m,
+    }
+
+
+def _split(ds, cfg: StudyConfig):
+    from traversability.data.dataset import region_split, stratified_split
+
+    if cfg.split == "region":
+        return region_split(ds, cfg.test_fraction, block_m=cfg.region_block_m, seed=cfg.split_seed)
+    return stratified_split(ds, cfg.test_fraction, seed=cfg.split_seed)
+
+
+def _stage_model(
+    cache: StageCache, strips_dir: Path, train_cfg, seed: int, res: _Resolved, label: str
+) -> Path:
+    from locmap.config import replace
+    from traversability.learn.models import model_build_kwargs
+
+    cfg = replace(train_cfg, seed=seed)
+    inputs = {
+        "strips": strips_dir.name,
+        "train": _cfg_dict(cfg),
+        # the backbone's resolved parameters: a changed default is a different model
+        "architecture": _jsonable(model_build_kwargs(cfg.model, **cfg.model_kwargs)),
+        "split": _split_inputs(res.config),
+        # test strips are scored averaged with their mirror images (traversability.train.
+        # predict); part of the key, so that rows cached before that change are not reused
+        "scoring": {"mirror_average": True},
+    }
+
+    def compute(folder: Path):
+        from traversability.data.dataset_io import read_strip_dataset
+        from traversability.learn.scoring import evaluate
+        from traversability.learn.train import train_model
+
+        ds = read_strip_dataset(strips_dir / "strips.h5")
+        train_idx, test_idx = _split(ds, res.config)
+        result = train_model(ds, cfg, folder, train_idx=train_idx, progress=False)
+        row = evaluate(result.model, ds, test_idx, mirror_average=True)
+        row["model"] = label
+        row["training"] = result.summary()
+        return _jsonable(row)
+
+    return cache.run("model", inputs, compute)
+
+
+def _stage_baselines(cache: StageCache, strips_dir: Path, seed: int, res: _Resolved) -> Path:
+    inputs = {
+        "strips": strips_dir.name,
+        "methods": list(res.config.baselines),
+        "split": _split_inputs(res.config),
+        "seed": seed,
+    }
+
+    def compute(folder: Path):
+        from traversability.data.dataset_io import read_strip_dataset
+        from traversability.learn.baselines import run_baselines
+
+        ds = read_strip_dataset(strips_dir / "strips.h5")
+        train_idx, test_idx = _split(ds, res.config)
+        rows = run_baselines(
+            ds.subset(train_idx),
+            ds.subset(test_idx),
+            methods=tuple(res.config.baselines),
+            random_state=seed,
+            progress=False,
+        )
+        return _jsonable(rows)
+
+    return cache.run("baselines", inputs, compute)
+
+
+# ------------------------------------------------------------------------------ the chains

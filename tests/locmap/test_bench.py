@@ -1,0 +1,149 @@
+"""The benchmark convention: the registry, the shared helpers, every benchmark's quick mode and
+``locmap bench all``."""
+
+from __future__ import annotations
+
+import inspect
+import json
+import math
+import os
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from locmap.bench import (
+    BENCHMARKS,
+    best_of,
+    json_line,
+    peak_rss_mb,
+    reset_peak_rss,
+    run_benchmarks,
+)
+from locmap.cli import main
+
+BUILTIN = (
+    "collect",
+    "io",
+    "localize",
+    "mapping",
+    "metrics",
+    "models",
+    "rssi",
+    "sim",
+    "slam",
+    "strips",
+)
+#: quick runs that take more than ~20 s on the shared 2-core machine
+SLOW = {"mapping", "models"}
+
+
+def test_best_of_takes_the_fastest_call():
+    calls = []
+    seconds = best_of(lambda: calls.append(1), 4)
+    assert len(calls) == 4 and 0 <= seconds < 0.1
+    wall, cpu = best_of(lambda: sum(range(10_000)), 3, cpu=True)
+    assert wall > 0 and cpu >= 0
+    assert best_of(lambda: None, 3, statistic="median") >= 0
+    with pytest.raises(ValueError, match="repeats"):
+        best_of(lambda: None, 0)
+
+
+def test_peak_memory_is_measured():
+    assert isinstance(reset_peak_rss(), bool)
+    assert peak_rss_mb() > 1.0
+
+
+def test_json_line_is_strict_json():
+    row = {"bench": "x", "a": math.nan, "b": [np.float32(1.5), np.inf], "c": np.int64(3)}
+    assert json.loads(json_line(row)) == {"bench": "x", "a": None, "b": [1.5, None], "c": 3}
+
+
+def test_every_builtin_benchmark_is_registered_with_the_one_shape():
+    assert set(BUILTIN) <= set(BENCHMARKS.names())
+    for name in BUILTIN:
+        assert BENCHMARKS.metadata(name)["summary"]
+        fn = BENCHMARKS.get(name)
+        assert fn.__name__ == f"bench_{name}"
+        params = inspect.signature(fn).parameters
+        assert params["quick"].kind is inspect.Parameter.KEYWORD_ONLY
+        assert params["quick"].default is False
+        # every option has a default: `locmap bench all` calls it with quick only
+        assert all(p.default is not inspect.Parameter.empty for p in params.values())
+
+
+@pytest.fixture
+def bench_cwd(tmp_path, monkeypatch):
+    """Reports go under a temporary folder; the UCI file is not found (a fast rssi run)."""
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.setenv("LOCMAP_DATASETS", str(tmp_path / "no-datasets"))
+    monkeypatch.delenv("LOCMAP_BENCH_OUT", raising=False)
+    return tmp_path
+
+
+@pytest.mark.parametrize(
+    "name", [pytest.param(n, marks=pytest.mark.slow) if n in SLOW else n for n in BUILTIN]
+)
+def test_every_benchmark_runs_quick(name, bench_cwd):
+    rows = BENCHMARKS.get(name)(quick=True)
+    assert rows and all(isinstance(r, dict) and r.get("bench") for r in rows)
+    for row in rows:
+        json.loads(json_line(row))
+
+
+def test_run_benchmarks_prints_only_json_lines(monkeypatch, capfd):
+    def bench_noisy(*, quick: bool = False) -> list[dict]:
+        print("a line a benchmark printed itself")
+        os.write(1, b"and one C code wrote\n")
+        return [{"bench": "noisy", "quick": quick, "value": math.nan}]
+
+    BENCHMARKS.register("noisy-test", bench_noisy, summary="prints noise")
+    try:
+        assert run_benchmarks(["noisy-test"], quick=True) == 1
+    finally:
+        BENCHMARKS.unregister("noisy-test")
+    out, err = capfd.readouterr()
+    assert out.splitlines() == ['{"bench": "noisy", "quick": true, "value": null}']
+    assert "# noisy-test" in err and "a line a benchmark printed itself" in err
+
+
+def test_an_unknown_benchmark_is_a_one_line_error(capsys):
+    with pytest.raises(SystemExit) as exc:
+        main(["bench", "no-such-bench"])
+    assert exc.value.code == 2
+    captured = capsys.readouterr()
+    err = captured.err.strip().splitlines()
+    assert len(err) == 1 and "no-such-bench" in err[0] and err[0].startswith("locmap bench")
+    assert captured.out == ""
+
+
+def test_every_benchmark_has_a_subcommand(capsys):
+    for name in ("all", *BUILTIN):
+        with pytest.raises(SystemExit) as exc:
+            main(["bench", name, "--help"])
+        assert exc.value.code == 0
+        assert f"usage: locmap bench {name}" in capsys.readouterr().out
+
+
+def test_a_benchmark_without_options_runs_from_the_command_line(capsys):
+    assert main(["bench", "metrics", "--quick"]) == 0
+    row = json.loads(capsys.readouterr().out)
+    assert row["bench"] == "metrics" and row["poses"] == 2000 and row["ate_se3_ms"] > 0
+
+
+@pytest.mark.slow
+def test_bench_all_quick_prints_only_json_lines(bench_cwd):
+    proc = subprocess.run(
+        [sys.executable, "-m", "locmap", "bench", "all", "--quick"],
+        capture_output=True,
+        text=True,
+        timeout=900,
+    )
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    lines = proc.stdout.splitlines()
+    assert lines
+    rows = [json.loads(line) for line in lines]  # every line parses
+    assert all(isinstance(r, dict) and r.get("bench") for r in rows)
+    for name in BENCHMARKS.names():
+        assert f"# {name}" in proc.stderr

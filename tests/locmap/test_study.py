@@ -1,0 +1,342 @@
+"""The study pipeline: a cut-down study end to end, caching and resuming, config checks."""
+
+import csv
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from locmap.bench import bench_localize, format_table
+from locmap.cli import main
+from locmap.config import from_dict, load_config, replace
+from locmap.errors import ConfigError, UnknownNameError
+from locmap.study import (
+    TABLE_COLUMNS,
+    LocalizerSpec,
+    ModelSpec,
+    StudyConfig,
+    localizer_family,
+    resolve_study,
+    run_study,
+    strip_errors,
+)
+from locmap.study.report import mean_over_seeds, read_csv, summary_markdown
+
+CONFIGS = Path(__file__).resolve().parents[2] / "data" / "configs"
+
+SMALL = {"drift_xy_per_m": 0.01, "drift_yaw_per_m": 0.001}
+LARGE = {"drift_xy_per_m": 0.1, "drift_yaw_per_m": 0.01}
+
+
+def tiny_study(**kw) -> StudyConfig:
+    """tiny-v0 (12 trials), three localizers, the compact CNN for one epoch, one baseline."""
+    base = StudyConfig(
+        name="tiny",
+        worlds=("tiny-v0",),
+        seeds=(0,),
+        localizers=(
+            LocalizerSpec("ground-truth", "ground-truth"),
+            LocalizerSpec("small", "perturbed-truth", SMALL),
+            LocalizerSpec("large", "perturbed-truth", LARGE),
+        ),
+        models=(ModelSpec("compact", train={"epochs": 1, "batch_size": 8}),),
+        baselines=("max-height",),
+        workers=1,
+    )
+    return replace(base, **kw) if kw else base
+
+
+@pytest.fixture(scope="module")
+def tiny(tmp_path_factory):
+    root = tmp_path_factory.mktemp("study")
+    first = run_study(tiny_study(), root, progress=False)
+    again = run_study(tiny_study(), root, progress=False)
+    return root, first, again
+
+
+def test_tiny_study_table_columns_and_rows(tiny):
+    root, _first, _ = tiny
+    table = root / "tiny" / "table.csv"
+    with open(table, newline="") as fh:
+        header = next(csv.reader(fh))
+    assert tuple(header) == TABLE_COLUMNS
+    rows = read_csv(table)
+    # 3 localizers x (compact CNN + max-height ordinary + optimal)
+    assert len(rows) == 9
+    assert {(r["localizer"], r["method"], r["fit"]) for r in rows} == {
+        (loc, m, f)
+        for loc in ("ground-truth", "small", "large")
+        for m, f in (("compact", "trained"), ("max-height", "ordinary"), ("max-height", "optimal"))
+    }
+    for r in rows:
+        assert r["world"] == "tiny-v0" and r["seed"] == 0.0
+        assert 0.0 <= r["accuracy"] <= 1.0
+        assert r["n_test"] >= 1
+        assert math.isfinite(r["map_rmse_m"]) and 0 < r["coverage"] <= 1
+        assert math.isfinite(r["time_rmse_s"])
+
+
+def test_tiny_study_ate_and_map_error_order(tiny):
+    _, first, _ = tiny
+    by = {r["localizer"]: r for r in first.rows if r["method"] == "compact"}
+    gt, small, large = by["ground-truth"], by["small"], by["large"]
+    assert gt["ate_rmse_m"] < 1e-9 < small["ate_rmse_m"] < large["ate_rmse_m"]
+    # a worse localizer gives a worse map (the poses are the only difference)
+    assert gt["map_rmse_m"] < large["map_rmse_m"]
+    assert gt["family"] == "ground-truth" and small["family"] == "perturbed-truth"
+
+
+def test_rerun_hits_the_cache_and_gives_the_same_table(tiny):
+    _root, first, again = tiny
+    assert sum(first.cache_misses.values()) > 0
+    assert again.cache_misses == {}
+    # every stage of the first run was found again
+    for stage in ("trials", "explore", "localize", "map", "strips", "model", "baselines"):
+        assert again.cache_hits.get(stage, 0) >= first.cache_misses.get(stage, 0) > 0
+    assert again.rows == first.rows
+
+
+def test_outputs_carry_config_summary_and_plots(tiny):
+    root, first, _ = tiny
+    out = root / "tiny"
+    resolved = (out / "config.resolved.toml").read_text()
+    assert 'name = "tiny"' in resolved and "tiny-v0" in resolved
+    loaded = load_config(out / "config.resolved.toml", StudyConfig)
+    assert loaded == tiny_study()
+    summary = (out / "summary.md").read_text()
+    assert "| tiny-v0 | large |" in summary and "compact acc" in summary
+    for name in ("accuracy_vs_ate", "time_rmse_vs_ate", "map_error_vs_ate"):
+        assert first.files["plots"][name].stat().st_size > 10_000
+    assert (out / "trajectories_tiny-v0.png").exists()
+    assert (out / "strip_views_tiny-v0.png").exists()
+    # every stage folder records what made it
+    rec = next((root / "cache" / "localize").glob("*/_stage.json"))
+    assert '"name"' in rec.read_text()
+
+
+def test_changing_one_localizer_recomputes_only_its_chain(tiny, tmp_path):
+    root, _first, _ = tiny
+    cfg = tiny_study(
+        localizers=(
+            LocalizerSpec("ground-truth", "ground-truth"),
+            LocalizerSpec("small", "perturbed-truth", SMALL),
+            LocalizerSpec("medium", "perturbed-truth", {"drift_xy_per_m": 0.05}),
+        )
+    )
+    res = run_study(cfg, root, progress=False)
+    # only the new localizer's localize, map, strips, model (x2 tasks) and baselines ran
+    assert res.cache_misses == {
+        "localize": 1,
+        "map": 1,
+        "strips": 1,
+        "model": 2,
+        "baselines": 1,
+    }
+
+
+def test_crashed_study_resumes_from_finished_stages(tmp_path, monkeypatch):
+    import traversability.learn.baselines as bl
+
+    def boom(*a, **k):
+        raise RuntimeError("simulated crash")
+
+    cfg = tiny_study(localizers=(LocalizerSpec("ground-truth", "ground-truth"),))
+    monkeypatch.setattr(bl, "run_baselines", boom)
+    with pytest.raises(RuntimeError, match="simulated crash"):
+        run_study(cfg, tmp_path, progress=False)
+    assert not (tmp_path / "tiny" / "table.csv").exists()
+    monkeypatch.undo()
+    res = run_study(cfg, tmp_path, progress=False)
+    assert res.cache_misses == {"baselines": 1}
+    assert {"trials", "explore", "localize", "map", "strips", "model"} <= set(res.cache_hits)
+    assert not list((tmp_path / "cache").glob("*/.*.tmp-*"))
+
+
+def test_true_map_row(tmp_path):
+    cfg = tiny_study(localizers=(), true_map=True, baselines=())
+    res = run_study(cfg, tmp_path, progress=False)
+    assert [r["localizer"] for r in res.rows] == ["true-map"]
+    r = res.rows[0]
+    assert r["ate_rmse_m"] == 0.0 and r["map_rmse_m"] == 0.0 and r["family"] == "true-map"
+    assert "explore" not in res.cache_misses  # no localizer: no exploration
+
+
+@pytest.mark.parametrize(
+    "change, match, exc",
+    [
+        (
+            {"localizers": (LocalizerSpec("x", "no-such"),)},
+            r"localizers\[0\]\.name",
+            UnknownNameError,
+        ),
+        (
+            {"localizers": (LocalizerSpec("x", "perturbed-truth", {"drift": 1.0}),)},
+            r"localizers\[0\]\.params",
+            ConfigError,
+        ),
+        (
+            {
+                "localizers": (
+                    LocalizerSpec("a", "ground-truth"),
+                    LocalizerSpec("a", "dead-reckoning"),
+                )
+            },
+            "unique",
+            ConfigError,
+        ),
+        ({"worlds": ("no-world-v9",)}, r"worlds\[0\]", UnknownNameError),
+        ({"models": (ModelSpec("nonet"),)}, r"models\[0\]\.model", UnknownNameError),
+        ({"models": (ModelSpec(train={"seed": 3}),)}, r"models\[0\]\.train\.seed", ConfigError),
+        ({"models": (ModelSpec(train={"epochs": "many"}),)}, "epochs", ConfigError),
+        ({"baselines": ("magic",)}, r"baselines\[0\]", UnknownNameError),
+        ({"explore": {"speed": 1.0}}, "speed", ConfigError),
+        ({"map": {"resolution": "fine"}}, "resolution", ConfigError),
+        ({"trials": {"params": {"drop": 1}}}, "drop", ConfigError),
+        ({"localizers": (), "true_map": False}, "nothing to score", ConfigError),
+    ],
+)
+def test_bad_study_configs_fail_before_any_work(tmp_path, change, match, exc):
+    cfg = replace(tiny_study(), **{k: v for k, v in change.items() if k != "trials"})
+    if "trials" in change:
+        cfg = replace(cfg, **{"trials.params": change["trials"]["params"]})
+    with pytest.raises(exc, match=match):
+        run_study(cfg, tmp_path, progress=False)
+    assert not (tmp_path / "tiny").exists() and not (tmp_path / "cache").exists()
+
+
+def test_study_demo_toml_is_the_built_in_default():
+    assert load_config(CONFIGS / "study-demo.toml", StudyConfig) == StudyConfig()
+
+
+@pytest.mark.parametrize("name", ["thesis-lunar", "thesis-mars", "study-full", "study-demo"])
+def test_shipped_study_configs_resolve(name):
+    cfg = load_config(CONFIGS / f"{name}.toml", StudyConfig)
+    assert cfg.name == name
+    res = resolve_study(cfg)
+    if name.startswith("thesis"):
+        assert cfg.true_map and not cfg.localizers
+        models = {m.model for m in cfg.models}
+        assert {"resnet50", "resnetv2_50", "inception_v3", "inception_resnet_v2"} <= models
+        assert len(res.train) == 2 * len(cfg.models)
+    if name == "study-full":
+        from locmap.localization import available_localizers
+
+        assert {s.name for s in cfg.localizers} == set(available_localizers())
+
+
+def test_strip_errors_closed_form():
+    from traversability.data.dataset import StripDataset
+
+    rng = np.random.default_rng(0)
+    n = 4
+    truth = rng.normal(0, 0.2, (n, 170, 80)).astype(np.float32)
+    pattern = np.where(np.arange(80) % 2 == 0, 0.03, -0.03).astype(np.float32)
+    offsets = np.array([0.5, -0.2, 0.0, 1.0], np.float32)
+    est = truth + offsets[:, None, None] + pattern[None, None, :]
+    est[3, :, :50] = np.nan  # 37.5 % known: below min_known, left out of the RMSE
+    ds = StripDataset(
+        strips=truth,
+        success=np.ones(n, bool),
+        time_s=np.full(n, 3.0, np.float32),
+        fail_type=np.zeros(n, np.int8),
+        start_pose=np.zeros((n, 3)),
+        trial_id=np.arange(n),
+        cell=np.zeros((n, 2), np.int64),
+        heading_index=np.zeros(n, np.int64),
+    )
+    e = strip_errors(est, ds)
+    assert e["strip_rmse_m"] == pytest.approx(0.03, rel=1e-4)
+    assert e["strip_offset_m"] == pytest.approx(np.sqrt(np.mean(offsets[:3] ** 2)), rel=1e-4)
+    assert e["strip_coverage"] == pytest.approx((3 + 30 / 80) / 4)
+
+
+def test_mean_over_seeds_and_summary():
+    rows = []
+    for seed, ate, acc in ((0, 0.1, 0.8), (1, 0.3, 0.9)):
+        rows.append(
+            {"world": "w", "seed": seed, "localizer": "a", "family": "f", "method": "compact",
+             "kind": "cnn", "fit": "trained", "ate_rmse_m": ate, "accuracy": acc,
+             "map_rmse_m": 0.02, "time_rmse_s": float("nan")}
+        )  # fmt: skip
+    m = mean_over_seeds(rows, ("ate_rmse_m", "accuracy", "time_rmse_s"))
+    assert len(m) == 1 and m[0]["n_seeds"] == 2
+    assert m[0]["ate_rmse_m"] == pytest.approx(0.2)
+    assert m[0]["ate_rmse_m_std"] == pytest.approx(np.std([0.1, 0.3], ddof=1))
+    assert math.isnan(m[0]["time_rmse_s"])
+    text = summary_markdown(rows, tiny_study())
+    assert "| w | a | 0.200 ± 0.141 |" in text and "85.0 ± 7.1" in text
+
+
+def test_localizer_family():
+    assert localizer_family("isam2") == "slam" and localizer_family("rssi-knn") == "rssi"
+    assert LocalizerSpec("x", "fastslam1").family_name() == "slam"
+    assert LocalizerSpec("x", "fastslam1", family="mine").family_name() == "mine"
+
+
+def test_study_cli_errors_and_help(tmp_path, capsys):
+    bad = tmp_path / "bad.toml"
+    bad.write_text('name = "b"\n[[localizers]]\nlabel = "x"\nname = "no-such"\n')
+    assert main(["study", "--config", str(bad), "--results", str(tmp_path / "r")]) == 2
+    err = capsys.readouterr().err
+    assert "unknown localizer 'no-such'" in err and len(err.strip().splitlines()) == 1
+    assert not (tmp_path / "r").exists()
+    bad.write_text("nmae = 3\n")
+    assert main(["study", "--config", str(bad), "--results", str(tmp_path / "r")]) == 2
+    assert "did you mean 'name'" in capsys.readouterr().err
+    assert main(["demo", "--set", "workers=0", "--results", str(tmp_path / "r")]) == 2
+    assert "workers" in capsys.readouterr().err
+
+
+def test_study_cli_runs_a_config(tmp_path, capsys):
+    cfg = tmp_path / "s.toml"
+    cfg.write_text(
+        'name = "cli"\nworlds = ["tiny-v0"]\ntrue_map = true\nlocalizers = []\n'
+        'baselines = ["mean-height"]\nworkers = 1\n'
+        '[[models]]\nmodel = "compact"\ntasks = ["classification"]\ntrain = { epochs = 1 }\n'
+    )
+    assert main(["study", "--config", str(cfg), "--results", str(tmp_path)]) == 0
+    out = capsys.readouterr().out
+    assert "| tiny-v0 | true-map |" in out and "table:" in out
+    assert (tmp_path / "cli" / "table.csv").exists()
+
+
+def test_format_table():
+    text = format_table([{"a": "x", "b": 0.123456}, {"a": "y", "b": 2.0}])
+    assert text.splitlines() == ["| a | b |", "|---|---|", "| x | 0.1235 |", "| y | 2 |"]
+    assert format_table([]) == "(no results)"
+
+
+def test_bench_localize_on_synthetic_log():
+    rows = bench_localize(None, ["ground-truth"], repeats=1)
+    assert rows[0]["steps"] == 600 and np.isfinite(rows[0]["ms_per_step"])
+
+
+def test_study_config_from_dict_rejects_unknown_keys():
+    with pytest.raises(ConfigError, match="did you mean 'seeds'"):
+        from_dict(StudyConfig, {"seed": [1]})
+
+
+@pytest.mark.slow
+def test_same_config_same_table_bytes_from_separate_caches(tmp_path):
+    cfg = tiny_study(localizers=(LocalizerSpec("small", "perturbed-truth", SMALL),))
+    a = run_study(cfg, tmp_path / "a", progress=False)
+    b = run_study(cfg, tmp_path / "b", progress=False)
+    assert sum(b.cache_hits.values()) == 0  # nothing shared: both computed everything
+    assert (a.out_dir / "table.csv").read_bytes() == (b.out_dir / "table.csv").read_bytes()
+
+
+def test_parallel_workers_give_the_serial_table(tiny, tmp_path):
+    _, first, _ = tiny
+    res = run_study(tiny_study(workers=2), tmp_path, progress=False)
+    assert res.rows == first.rows
+
+
+@pytest.mark.slow
+def test_dask_local_cluster_runs_the_chains(tiny, tmp_path):
+    _, first, _ = tiny
+    cfg = tiny_study(
+        localizers=(LocalizerSpec("small", "perturbed-truth", SMALL),), scheduler="local-cluster"
+    )
+    res = run_study(cfg, tmp_path, progress=False)
+    assert res.rows == [r for r in first.rows if r["localizer"] == "small"]

@@ -1,0 +1,166 @@
+"""StripDataset files: one :class:`~traversability.data.dataset.StripDataset` in one HDF5 file.
+
+HDF5 layout (:func:`write_strip_dataset`, format version
+:data:`~traversability.data.dataset.FORMAT_VERSION`)::
+
+    /            attrs: format_version, kind = "locmap.StripDataset", world_id, map_id,
+                        localizer, resolution, fail_types (JSON list: code -> name)
+    /strips         (N, 170, 80) float32  metres, NaN = unknown
+    /variance       (N, 170, 80) float32  m^2                                  [optional]
+    /success        (N,) bool
+    /time_s         (N,) float32          NaN for failures
+    /fail_type      (N,) int8             index into FAIL_TYPES
+    /start_pose     (N, 3) float64        x, y, yaw of the start in the world
+    /trial_id       (N,) int64
+    /cell           (N, 2) int64          sample cell (row, column) of the trial plan
+    /heading_index  (N,) int64            k of the start heading k * 2 pi / n_headings
+
+Datasets are written without time stamps, so that the same strips give the same bytes.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+
+from locmap._hdf5 import create_dataset, open_h5, read_attr, read_dataset, write_h5
+from locmap.errors import DatasetFormatError, InputError
+from traversability.data.dataset import (
+    FAIL_TYPES,
+    FORMAT_VERSION,
+    RESOLUTION,
+    STRIP_SHAPE,
+    StripDataset,
+)
+
+__all__ = ["read_strip_dataset", "write_strip_dataset"]
+
+_KIND = "locmap.StripDataset"
+
+_FIELDS = {
+    # name: (dtype kind(s) accepted, trailing shape)
+    "success": ("b", ()),
+    "time_s": ("f", ()),
+    "fail_type": ("iu", ()),
+    "start_pose": ("f", (3,)),
+    "trial_id": ("iu", ()),
+    "cell": ("iu", (2,)),
+    "heading_index": ("iu", ()),
+}
+
+
+def write_strip_dataset(path: str | os.PathLike, ds: StripDataset) -> Path:
+    """Write ``ds`` to an HDF5 file atomically (a crash never leaves a half-written file).
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+    ds : StripDataset
+
+    Returns
+    -------
+    pathlib.Path
+    """
+    n = len(ds)
+    chunk = (max(1, min(n, 64)), *STRIP_SHAPE)
+    with write_h5(path, suffix=".h5") as h5:
+        h5.attrs["format_version"] = FORMAT_VERSION
+        h5.attrs["kind"] = _KIND
+        h5.attrs["world_id"] = ds.world_id
+        h5.attrs["map_id"] = ds.map_id
+        h5.attrs["localizer"] = ds.localizer
+        h5.attrs["resolution"] = float(ds.resolution)
+        h5.attrs["fail_types"] = json.dumps(list(FAIL_TYPES))
+        h5.attrs["extra"] = json.dumps(ds.extra, default=str)
+        big = {"chunks": chunk, "compression": "gzip", "compression_opts": 1, "shuffle": True}
+        if n == 0:
+            big = {}
+        create_dataset(h5, "strips", ds.strips, **big)
+        if ds.variance is not None:
+            create_dataset(h5, "variance", ds.variance, **big)
+        for name in _FIELDS:  # success, time_s, ..., heading_index: the layout's order
+            create_dataset(h5, name, getattr(ds, name))
+    return Path(path)
+
+
+def read_strip_dataset(path: str | os.PathLike) -> StripDataset:
+    """Read a StripDataset written by :func:`write_strip_dataset`.
+
+    Raises
+    ------
+    DatasetFormatError
+        A missing, truncated or non-HDF5 file, another kind of file, a wrong format version,
+        a missing dataset, a wrong shape or dtype, or inconsistent labels; the message names
+        the file and the field.
+    """
+    path = Path(path)
+    with open_h5(path) as h5:
+        kind = read_attr(h5, "kind", path)
+        if kind != _KIND:
+            raise DatasetFormatError(
+                f"not a StripDataset (kind {kind!r}, expected {_KIND!r})", path=path, field="@kind"
+            )
+        version = read_attr(h5, "format_version", path)
+        if version is None or int(version) != FORMAT_VERSION:
+            raise DatasetFormatError(
+                f"format version {version!r} is not supported (this locmap reads "
+                f"version {FORMAT_VERSION})",
+                path=path,
+                field="@format_version",
+            )
+        try:
+            names = json.loads(read_attr(h5, "fail_types", path, "null"))
+        except (TypeError, ValueError):
+            names = None
+        if names != list(FAIL_TYPES):
+            raise DatasetFormatError(
+                f"fail type table {names!r} differs from {list(FAIL_TYPES)}",
+                path=path,
+                field="@fail_types",
+            )
+        strips = read_dataset(h5, "strips", path)
+        if strips.ndim != 3 or strips.shape[1:] != STRIP_SHAPE or strips.dtype.kind != "f":
+            raise DatasetFormatError(
+                f"expected float (N, 170, 80), got {strips.dtype} {strips.shape}",
+                path=path,
+                field="/strips",
+            )
+        n = len(strips)
+        variance = None
+        if "variance" in h5:
+            variance = read_dataset(h5, "variance", path)
+            if variance.shape != strips.shape or variance.dtype.kind != "f":
+                raise DatasetFormatError(
+                    f"expected float {strips.shape}, got {variance.dtype} {variance.shape}",
+                    path=path,
+                    field="/variance",
+                )
+        kw = {}
+        for name, (kinds, trailing) in _FIELDS.items():
+            a = read_dataset(h5, name, path)
+            if a.shape != (n, *trailing) or a.dtype.kind not in kinds:
+                raise DatasetFormatError(
+                    f"expected shape {(n, *trailing)} of kind {kinds!r}, got {a.dtype} {a.shape}",
+                    path=path,
+                    field=f"/{name}",
+                )
+            kw[name] = a
+        try:
+            extra = json.loads(read_attr(h5, "extra", path, "{}"))
+        except (TypeError, ValueError):
+            raise DatasetFormatError("not valid JSON", path=path, field="@extra") from None
+        try:
+            return StripDataset(
+                strips=strips,
+                variance=variance,
+                world_id=str(read_attr(h5, "world_id", path, "")),
+                map_id=str(read_attr(h5, "map_id", path, "")),
+                localizer=str(read_attr(h5, "localizer", path, "")),
+                resolution=float(read_attr(h5, "resolution", path, RESOLUTION)),
+                extra=extra if isinstance(extra, dict) else {},
+                **kw,
+            )
+        except InputError as exc:
+            fld = str(exc).split(":", 1)[0].split("[", 1)[0]
+            raise DatasetFormatError(str(exc), path=path, field=f"/{fld}") from None

@@ -1,0 +1,122 @@
+"""Predictions and scores of a trained traversability net on a StripDataset.
+
+:func:`predict` gives the probability of "traversable" (classification) or the time in
+seconds (regression) for rows of a :class:`~traversability.data.dataset.StripDataset`,
+averaged with the prediction for each strip's left-right mirror image by default;
+:func:`evaluate` turns them into a report row (:mod:`traversability.learn.report`).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from locmap.errors import NotAvailableError
+from traversability.data.dataset import StripDataset
+from traversability.data.normalize import StripTorchDataset
+
+__all__ = ["evaluate", "predict"]
+
+
+def _resolve_device(name: str):
+    import torch
+
+    if name.startswith("cuda") and not torch.cuda.is_available():
+        raise NotAvailableError(f"device {name!r}: CUDA is not available on this machine")
+    return torch.device(name)
+
+
+def _batched_forward(net, x, batch_size: int, device):
+    import torch
+
+    outs = []
+    with torch.inference_mode():
+        for lo in range(0, len(x), batch_size):
+            outs.append(net(x[lo : lo + batch_size].to(device)).float().cpu())
+    if not outs:
+        return torch.zeros((0, 2) if net.task == "classification" else (0,))
+    return torch.cat(outs)
+
+
+def predict(
+    net,
+    ds: StripDataset,
+    indices=None,
+    *,
+    batch_size: int = 512,
+    device: str = "cpu",
+    mirror_average: bool = True,
+) -> np.ndarray:
+    """Predictions of a trained net on rows of a StripDataset.
+
+    Parameters
+    ----------
+    net : TraversabilityNet
+    ds : StripDataset
+    indices : (M,) int, optional
+        Rows to predict; default all.
+    batch_size : int
+    device : str
+    mirror_average : bool
+        Average the prediction for each strip with the one for its left-right mirror image
+        (the probabilities, or the times). The rover and its physics are symmetric, so both
+        have the same outcome; training mirrors strips at random for the same reason. On the
+        lunar-v0 truth strips this raised the compact CNN's AUC in every one of 12 trainings
+        (two 80/20 splits, two class weightings, several seeds), by 0.011 on average, and
+        its accuracy by 0.3 points on average. It costs a second forward pass.
+
+    Returns
+    -------
+    (M,) float64
+        Classification: the probability of "traversable" for every selected row, under the
+        training data's class balance (the loss' class weights undone).
+        Regression: the predicted time in seconds for every selected row (failures included;
+        score them only where ``success``).
+    """
+    idx = np.arange(len(ds)) if indices is None else np.asarray(indices, np.int64)
+    # normalise as the classification view does (that view keeps every row)
+    view = StripTorchDataset(
+        ds, idx, task="classification", use_variance=getattr(net, "in_chans", 1) == 2
+    )
+    dev = _resolve_device(device)
+    net = net.to(dev).eval()
+    views = (view.x, view.x.flip(-1)) if mirror_average else (view.x,)
+    preds = []
+    for x in views:
+        out = _batched_forward(net, x, batch_size, dev)
+        preds.append(net.posterior(out) if net.task == "classification" else out)
+    net.cpu()
+    return (sum(preds[1:], preds[0]) / len(preds)).double().numpy()
+
+
+def evaluate(
+    net, ds: StripDataset, indices=None, *, device: str = "cpu", mirror_average: bool = True
+) -> dict:
+    """Scores of a trained net on rows of ``ds`` (its test part), as a report row.
+
+    Classification: :func:`~traversability.learn.report.classification_metrics` (hard decision:
+    probability > 0.5). Regression: :func:`~traversability.learn.report.regression_metrics` over
+    the successful rows. ``mirror_average``: as :func:`predict`; the row records it.
+    """
+    from traversability.learn.models import count_flops, count_params
+    from traversability.learn.report import classification_metrics, regression_metrics
+
+    idx = np.arange(len(ds)) if indices is None else np.asarray(indices, np.int64)
+    if net.task == "classification":
+        prob = predict(net, ds, idx, device=device, mirror_average=mirror_average)
+        metrics = classification_metrics(ds.success[idx], prob)
+    else:
+        ok = idx[ds.success[idx]]  # failures have no time to score
+        pred_s = predict(net, ds, ok, device=device, mirror_average=mirror_average)
+        metrics = regression_metrics(ds.time_s[ok], pred_s)
+    return {
+        "model": net.name,
+        "kind": "cnn",
+        "fit": "trained",
+        "task": net.task,
+        "head": net.head_kind,
+        "in_chans": net.in_chans,
+        "mirror_average": bool(mirror_average),
+        **metrics,
+        "flops": count_flops(net),
+        "params": count_params(net),
+    }

@@ -1,0 +1,479 @@
+"""Training of traversability models: seeded, early-stopped, resumable, CPU or CUDA.
+
+Two tasks, as in thesis chapter 6:
+
+- ``classification``: does the rover get through? Cross-entropy over the 2-way output, with
+  class weights against the imbalance (about 90 % of strips are traversable): ``balanced``
+  weights each class by ``n / (2 n_c)``; the weights are reported, and predictions undo them
+  (logit adjustment), so that their 0.5 threshold aims at plain accuracy while training
+  still sees the rare failures at full weight.
+- ``regression``: how long does it take, on the traversable strips? Mean squared error in
+  seconds (the net outputs seconds; its last layer works at unit scale through the
+  ``target_mean``/``target_std`` buffers set from the training times).
+
+A validation part (``val_fraction``, stratified, seeded) is split off the training indices;
+training stops early when the validation loss has not improved for ``patience`` epochs, or
+when the time budget ``max_time_s`` is spent (for the large timm models on a CPU), and the
+best epoch's weights are kept.
+
+Determinism: the weights are initialised and dropout drawn from torch's generator seeded
+with ``seed`` inside :func:`torch.random.fork_rng` (the caller's global state is restored
+afterwards); the batch order and the left-right mirroring (the rover and its physics are
+symmetric, so a mirrored strip has the same outcome) come from numpy generators seeded with
+``(seed, epoch)``, and the learning rate is a closed-form cosine of the epoch. Same data,
+config and seed on the CPU, with the same number of torch threads, give the same weights, also
+across an interruption and ``resume``. Another thread count sums in another order, and the
+training comes out different (on CUDA, kernels and the GPU's generator make runs close but not
+bitwise equal).
+
+Checkpoints (``out_dir/last.pt`` every epoch, ``out_dir/best.pt`` at each improvement) are
+:mod:`traversability.learn.checkpoints`; predictions and scores of the trained net are
+:mod:`traversability.learn.scoring`.
+"""
+
+from __future__ import annotations
+
+import copy
+import hashlib
+import math
+import os
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from locmap.errors import ConfigError, InputError
+from traversability.data.dataset import StripDataset, stratified_split
+from traversability.data.normalize import StripTorchDataset, _check_task
+from traversability.learn.checkpoints import _load_state, load_checkpoint, save_checkpoint
+from traversability.learn.scoring import _batched_forward, _resolve_device
+
+__all__ = [
+    "TrainConfig",
+    "TrainResult",
+    "dataset_fingerprint",
+    "train_model",
+]
+
+
+@dataclass
+class TrainConfig:
+    """Training parameters (TOML-friendly).
+
+    Parameters
+    ----------
+    model : str
+        A name of :func:`traversability.learn.models.available_models`.
+    task : {"classification", "regression"}
+    head : str, optional
+        Head kind (default: the model's own).
+    use_variance : bool
+        Feed the map's height variance as a second channel.
+    epochs, batch_size : int
+    lr, weight_decay : float
+        AdamW; the learning rate follows a cosine schedule from ``lr`` over ``epochs``.
+    val_fraction : float
+        Part of the training indices held out for early stopping.
+    patience : int
+        Epochs without a better validation loss before stopping.
+    class_weight : {"balanced", "none"}
+    mirror : bool
+        Random left-right mirroring of training strips.
+    dropout : float
+    seed : int
+    device : {"cpu", "cuda", "cuda:N"}
+    max_time_s : float, optional
+        Wall-time budget of the training loop; stops inside an epoch when spent.
+    max_train_samples : int, optional
+        Train on a seeded stratified subset of at most this many strips (for slow models).
+    weights : str, optional
+        Local weights file to start from (see
+        :func:`traversability.learn.checkpoints.load_weights`).
+    model_kwargs : dict
+        Passed to the backbone builder.
+    """
+
+    model: str = "compact"
+    task: str = "classification"
+    head: str | None = None
+    use_variance: bool = False
+    epochs: int = 30
+    batch_size: int = 64
+    lr: float = 3e-4
+    weight_decay: float = 1e-4
+    val_fraction: float = 0.1
+    patience: int = 8
+    class_weight: str = "balanced"
+    mirror: bool = True
+    dropout: float = 0.2
+    seed: int = 0
+    device: str = "cpu"
+    max_time_s: float | None = None
+    max_train_samples: int | None = None
+    weights: str | None = None
+    model_kwargs: dict = field(default_factory=dict)
+
+    def validate(self) -> None:
+        """Raise :class:`~locmap.errors.ConfigError` for a bad parameter (before any work)."""
+        from traversability.learn.models import available_models
+
+        self.task = _check_task(self.task)
+        if self.model not in available_models():
+            from locmap.errors import UnknownNameError
+
+            raise UnknownNameError(
+                f"unknown model {self.model!r}; available: {', '.join(available_models())}"
+            )
+        for k in ("epochs", "batch_size", "patience"):
+            v = getattr(self, k)
+            if not (isinstance(v, int) and v >= 1):
+                raise ConfigError(f"{k}: must be an integer >= 1, got {v!r}")
+        for k in ("lr", "weight_decay"):
+            v = getattr(self, k)
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
+                raise ConfigError(f"{k}: must be a number >= 0, got {v!r}")
+        if not 0 < self.val_fraction < 1:
+            raise ConfigError(f"val_fraction: must lie in (0, 1), got {self.val_fraction!r}")
+        if self.class_weight not in ("balanced", "none"):
+            raise ConfigError(
+                f"class_weight: expected 'balanced' or 'none', got {self.class_weight!r}"
+            )
+        if self.max_time_s is not None and not self.max_time_s > 0:
+            raise ConfigError(f"max_time_s: must be > 0, got {self.max_time_s!r}")
+        if self.max_train_samples is not None and not self.max_train_samples >= 2:
+            raise ConfigError(f"max_train_samples: must be >= 2, got {self.max_train_samples!r}")
+        if not (self.device == "cpu" or self.device.startswith("cuda")):
+            raise ConfigError(f"device: expected 'cpu' or 'cuda[:N]', got {self.device!r}")
+
+    def identity(self) -> dict:
+        """The fields a resumed run must share with the checkpoint (all but the budgets)."""
+        d = asdict(self)
+        for k in ("epochs", "max_time_s", "device", "patience"):
+            d.pop(k)
+        return d
+
+
+@dataclass
+class TrainResult:
+    """What :func:`train_model` returns.
+
+    Attributes
+    ----------
+    model : TraversabilityNet
+        With the best epoch's weights, in eval mode, on the CPU.
+    history : list of dict
+        Per epoch: ``epoch``, ``train_loss``, ``val_loss``, ``val_metric`` (balanced accuracy
+        or RMSE in s), ``lr``, ``seconds``, ``samples``.
+    best_epoch : int
+    stop_reason : str
+        "epochs", "early stopping", "time budget", "callback" or "already finished".
+    class_weights : list of float or None
+    train_seconds : float
+        Wall time of the training loop (this call and any resumed ones).
+    n_train, n_val : int
+    checkpoint : Path or None
+        ``best.pt`` when ``out_dir`` was given.
+    """
+
+    model: object
+    history: list
+    best_epoch: int
+    stop_reason: str
+    class_weights: list | None
+    train_seconds: float
+    n_train: int
+    n_val: int
+    checkpoint: Path | None = None
+
+    def summary(self) -> dict:
+        """The result without the model and history (JSON-friendly)."""
+        return {
+            "best_epoch": self.best_epoch,
+            "epochs_run": len(self.history),
+            "stop_reason": self.stop_reason,
+            "class_weights": self.class_weights,
+            "train_seconds": self.train_seconds,
+            "n_train": self.n_train,
+            "n_val": self.n_val,
+            "samples_seen": int(sum(h["samples"] for h in self.history)),
+        }
+
+
+def dataset_fingerprint(ds: StripDataset) -> str:
+    """A hash of a dataset's strips, labels and trial ids (ties a checkpoint to its data)."""
+    h = hashlib.blake2b(digest_size=16)
+    for a in (ds.strips, ds.success, ds.time_s, ds.trial_id):
+        h.update(np.ascontiguousarray(a).tobytes())
+    if ds.variance is not None:
+        h.update(np.ascontiguousarray(ds.variance).tobytes())
+    return h.hexdigest()
+
+
+# ----------------------------------------------------------------------------------------
+# Training
+# ----------------------------------------------------------------------------------------
+
+
+def _subset(idx: np.ndarray, ds: StripDataset, n: int | None, seed: int) -> np.ndarray:
+    if n is None or len(idx) <= n:
+        return idx
+    keep, _ = stratified_split(ds.success[idx], 1 - n / len(idx), seed=seed)
+    return idx[keep]
+
+
+def _loss_fn(task: str, class_weights):
+    import torch
+    from torch import nn
+
+    if task == "classification":
+        w = None if class_weights is None else torch.tensor(class_weights, dtype=torch.float32)
+        return nn.CrossEntropyLoss(weight=w)
+    return nn.MSELoss()
+
+
+def _val_scores(net, view: StripTorchDataset, loss_fn, batch_size, device) -> tuple[float, float]:
+    from traversability.learn.report import classification_metrics, regression_metrics
+
+    net.eval()
+    out = _batched_forward(net, view.x, batch_size, device)
+    loss = float(loss_fn(out, view.y))
+    if net.task == "classification":
+        prob = net.posterior(out).numpy()
+        metric = classification_metrics(view.y.numpy().astype(bool), prob)["balanced_accuracy"]
+    else:
+        metric = regression_metrics(view.y.numpy(), out.numpy())["rmse_s"]
+    return loss, float(metric)
+
+
+def train_model(
+    ds: StripDataset,
+    config: TrainConfig | None = None,
+    out_dir: str | os.PathLike | None = None,
+    *,
+    train_idx=None,
+    resume: bool = False,
+    progress: bool | None = None,
+    callback=None,
+) -> TrainResult:
+    """Train one model on (a part of) a StripDataset.
+
+    Parameters
+    ----------
+    ds : StripDataset
+    config : TrainConfig, optional
+    out_dir : path, optional
+        Where ``last.pt`` and ``best.pt`` go; without it nothing is written and ``resume``
+        is impossible.
+    train_idx : (M,) int, optional
+        Rows of ``ds`` to train (and validate) on; default all. Keep the test rows out.
+    resume : bool
+        Continue from ``out_dir/last.pt`` (same data and config identity, or an error);
+        without such a file training starts fresh.
+    progress : bool, optional
+        tqdm bar over epochs; default on when stderr is a terminal.
+    callback : callable, optional
+        ``callback(record) -> bool`` after each epoch, before its checkpoint, with that
+        epoch's history record; a true return value stops training (``stop_reason = "callback"``),
+        as an interruption would: ``resume`` continues with the next epoch.
+
+    Returns
+    -------
+    TrainResult
+    """
+    import torch
+    from tqdm.auto import tqdm
+
+    from traversability.learn.models import create_model
+
+    cfg = copy.deepcopy(config or TrainConfig())
+    cfg.validate()
+    device = _resolve_device(cfg.device)
+    out = Path(out_dir) if out_dir is not None else None
+    if resume and out is None:
+        raise ConfigError("resume: needs out_dir")
+    idx = np.arange(len(ds)) if train_idx is None else np.asarray(train_idx, np.int64)
+    if len(idx) and (idx.min() < 0 or idx.max() >= len(ds)):
+        raise InputError(f"train_idx: indices must lie in [0, {len(ds)})")
+    idx = _subset(idx, ds, cfg.max_train_samples, cfg.seed)
+    tr_rel, va_rel = stratified_split(ds.success[idx], cfg.val_fraction, seed=cfg.seed)
+    tr_view = StripTorchDataset(ds, idx[tr_rel], task=cfg.task, use_variance=cfg.use_variance)
+    va_view = StripTorchDataset(ds, idx[va_rel], task=cfg.task, use_variance=cfg.use_variance)
+    if len(tr_view) < 2 or len(va_view) < 1:
+        raise InputError(
+            f"too few samples to train: {len(tr_view)} for training, {len(va_view)} for "
+            "validation (regression uses the successful trials only)"
+        )
+    class_weights = None
+    if cfg.task == "classification" and cfg.class_weight == "balanced":
+        counts = np.bincount(tr_view.y.numpy(), minlength=2).astype(float)
+        class_weights = [float(len(tr_view) / (2 * c)) if c else 0.0 for c in counts]
+    loss_fn = _loss_fn(cfg.task, class_weights).to(device)
+    val_loss_fn = _loss_fn(cfg.task, class_weights)  # validation outputs come back to the CPU
+    fingerprint = dataset_fingerprint(ds)
+    identity = {**cfg.identity(), "train_rows": hashlib.sha1(idx.tobytes()).hexdigest()}
+
+    ckpt = None
+    last_path = out / "last.pt" if out is not None else None
+    if resume and last_path.exists():
+        ckpt = load_checkpoint(last_path)
+        if ckpt.get("dataset") != fingerprint:
+            raise ConfigError(f"{last_path}: the checkpoint was trained on another dataset")
+        if ckpt.get("identity") != identity:
+            diff = sorted(
+                k
+                for k in set(identity) | set(ckpt.get("identity", {}))
+                if identity.get(k) != ckpt.get("identity", {}).get(k)
+            )
+            raise ConfigError(f"{last_path}: the checkpoint has another configuration ({diff})")
+
+    fork_devices = [device.index or 0] if device.type == "cuda" else []
+    with torch.random.fork_rng(devices=fork_devices):
+        torch.manual_seed(cfg.seed)
+        net = create_model(
+            cfg.model,
+            cfg.task,
+            in_chans=2 if cfg.use_variance else 1,
+            head=cfg.head,
+            dropout=cfg.dropout,
+            weights=cfg.weights,
+            **cfg.model_kwargs,
+        )
+        if cfg.task == "regression":
+            t = tr_view.y.numpy()
+            net.set_target_scale(float(t.mean()), float(t.std()))
+        elif class_weights is not None:
+            net.set_class_weights(class_weights)
+        net.to(device)
+        opt = torch.optim.AdamW(net.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
+        history: list[dict] = []
+        best_loss, best_epoch, bad_epochs = math.inf, -1, 0
+        best_state = None
+        spent = 0.0
+        stop_reason = "epochs"
+        start_epoch = 0
+        if ckpt is not None:
+            _load_state(net, ckpt["model_state"], last_path)
+            opt.load_state_dict(ckpt["optimizer_state"])
+            history = list(ckpt["history"])
+            best_loss, best_epoch = float(ckpt["best_loss"]), int(ckpt["best_epoch"])
+            bad_epochs, spent = int(ckpt["bad_epochs"]), float(ckpt["train_seconds"])
+            best_state = ckpt["best_state"]
+            start_epoch = int(ckpt["epoch"]) + 1
+            torch.set_rng_state(ckpt["torch_rng"])
+            if ckpt.get("stop_reason") in ("early stopping",):
+                start_epoch = cfg.epochs  # a finished run stays finished
+                stop_reason = "already finished"
+        x_all, y_all = tr_view.x, tr_view.y
+        n = len(tr_view)
+        bar = tqdm(
+            range(start_epoch, cfg.epochs),
+            desc=f"train {cfg.model}/{cfg.task}",
+            disable=None if progress is None else not progress,  # None: tqdm asks isatty
+            initial=start_epoch,
+            total=cfg.epochs,
+        )
+        t_start = time.perf_counter()
+        for epoch in bar:
+            # cosine schedule in closed form: a resumed run gets exactly the same rates
+            for group in opt.param_groups:
+                group["lr"] = cfg.lr * 0.5 * (1 + math.cos(math.pi * epoch / cfg.epochs))
+            net.train()
+            rng = np.random.default_rng([cfg.seed, epoch])
+            order = rng.permutation(n)
+            flips = rng.random(n) < 0.5 if cfg.mirror else np.zeros(n, bool)
+            t0 = time.perf_counter()
+            total, seen, out_of_time = 0.0, 0, False
+            for lo in range(0, n, cfg.batch_size):
+                b = order[lo : lo + cfg.batch_size]
+                if len(b) < 2 and seen:  # BatchNorm needs 2 samples; drop a lone straggler
+                    continue
+                xb = x_all[b]
+                fb = torch.from_numpy(flips[b])
+                if fb.any():
+                    xb = torch.where(fb[:, None, None, None], xb.flip(-1), xb)
+                xb, yb = xb.to(device), y_all[b].to(device)
+                loss = loss_fn(net(xb), yb)
+                opt.zero_grad(set_to_none=True)
+                loss.backward()
+                opt.step()
+                total += float(loss.detach()) * len(b)
+                seen += len(b)
+                if (
+                    cfg.max_time_s is not None
+                    and spent + time.perf_counter() - t_start > cfg.max_time_s
+                ):
+                    out_of_time = True
+                    break
+            val_loss, val_metric = _val_scores(net, va_view, val_loss_fn, 512, device)
+            history.append(
+                {
+                    "epoch": epoch,
+                    "train_loss": total / max(seen, 1),
+                    "val_loss": val_loss,
+                    "val_metric": val_metric,
+                    "lr": float(opt.param_groups[0]["lr"]),  # this epoch's rate
+                    "seconds": time.perf_counter() - t0,
+                    "samples": seen,
+                }
+            )
+            improved = val_loss < best_loss
+            if improved:
+                best_loss, best_epoch, bad_epochs = val_loss, epoch, 0
+                best_state = {k: v.detach().cpu().clone() for k, v in net.state_dict().items()}
+            else:
+                bad_epochs += 1
+            bar.set_postfix(loss=f"{history[-1]['train_loss']:.4f}", val=f"{val_loss:.4f}")
+            if bad_epochs >= cfg.patience:
+                stop_reason = "early stopping"
+            if out_of_time:
+                stop_reason = "time budget"
+            if callback is not None and callback(dict(history[-1])) and stop_reason == "epochs":
+                stop_reason = "callback"
+            if out is not None:
+                base = {
+                    "model": net.config(),
+                    "train_config": asdict(cfg),
+                    "identity": identity,
+                    "dataset": fingerprint,
+                }
+                if improved:
+                    save_checkpoint(
+                        out / "best.pt",
+                        {**base, "model_state": best_state, "epoch": epoch, "val_loss": val_loss},
+                    )
+                save_checkpoint(
+                    last_path,
+                    {
+                        **base,
+                        "model_state": {k: v.detach().cpu() for k, v in net.state_dict().items()},
+                        "optimizer_state": opt.state_dict(),
+                        "epoch": epoch,
+                        "history": history,
+                        "best_loss": best_loss,
+                        "best_epoch": best_epoch,
+                        "best_state": best_state,
+                        "bad_epochs": bad_epochs,
+                        "train_seconds": spent + time.perf_counter() - t_start,
+                        "torch_rng": torch.get_rng_state(),
+                        "stop_reason": stop_reason,
+                    },
+                )
+            if stop_reason in ("early stopping", "time budget", "callback"):
+                break
+        bar.close()
+        spent += time.perf_counter() - t_start
+        if best_state is not None:
+            net.load_state_dict(best_state)
+    net = net.cpu().eval()
+    return TrainResult(
+        model=net,
+        history=history,
+        best_epoch=best_epoch,
+        stop_reason=stop_reason,
+        class_weights=class_weights,
+        train_seconds=spent,
+        n_train=len(tr_view),
+        n_val=len(va_view),
+        checkpoint=(out / "best.pt") if out is not None and best_epoch >= 0 else None,
+    )
