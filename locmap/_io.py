@@ -15,7 +15,7 @@ from collections.abc import Iterator
 from pathlib import Path
 from typing import IO
 
-__all__ = ["atomic_open", "atomic_path", "atomic_write_text"]
+__all__ = ["atomic_open", "atomic_path", "atomic_write_text", "load_numpy"]
 
 
 def _final_mode(target: Path) -> int:
@@ -83,3 +83,31 @@ def atomic_write_text(path: str | os.PathLike, text: str, encoding: str = "utf-8
     with atomic_open(path, "w", encoding=encoding, newline="\n") as fh:
         fh.write(text)
     return Path(path)
+
+
+def load_numpy(path: str | os.PathLike, what: str = ".npz file", missing: str = "no such file"):
+    """``np.load(path, allow_pickle=False)``: a missing or unreadable file is one line.
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+    what : str
+        What the file should be, for the message (``"not a readable <what> (...)"``).
+    missing : str
+        The message for a file that does not exist.
+
+    Raises
+    ------
+    DatasetFormatError
+        The file is missing or is not a readable ``.npy`` / ``.npz`` (no pickle is ever run).
+    """
+    import numpy as np
+
+    from locmap.errors import DatasetFormatError
+
+    try:
+        return np.load(path, allow_pickle=False)
+    except FileNotFoundError:
+        raise DatasetFormatError(missing, path=path) from None
+    except (OSError, ValueError) as exc:
+        raise DatasetFormatError(f"not a readable {what} ({exc})", path=path) from None

@@ -69,6 +69,7 @@ __all__ = [
     "from_dict",
     "load_config",
     "parse_override",
+    "parse_params",
     "read_toml",
     "replace",
     "save_resolved_config",
@@ -555,6 +556,23 @@ def parse_override(text: str) -> tuple[str, Any]:
     if _holds_datetime(value):
         return key, raw
     return key, value
+
+
+def parse_params(items) -> dict:
+    """``--param key=value`` items as a localizer's keyword arguments (TOML values).
+
+    Raises
+    ------
+    ConfigError
+        An item without ``=``, or a dotted key (localizer parameters are plain names).
+    """
+    params: dict = {}
+    for item in items or ():
+        key, value = parse_override(item)
+        if "." in key:
+            raise ConfigError(f"--param {item!r}: localizer parameters are plain names")
+        params[key] = value
+    return params
 
 
 def _holds_datetime(value: Any) -> bool:

@@ -221,17 +221,19 @@ def _run_joblib(fn, items, workers, progress, desc):
     return results
 
 
-def _run_dask(fn, items, workers, scheduler, kind, progress, desc):
-    from distributed import Client, LocalCluster, as_completed
+def _local_cluster(workers: int):
+    """A local Dask cluster of ``workers`` single-threaded processes, no dashboard."""
+    from distributed import LocalCluster
 
-    cluster = None
-    if kind == LOCAL_CLUSTER:
-        cluster = LocalCluster(
-            n_workers=workers,
-            threads_per_worker=1,
-            processes=True,
-            dashboard_address=None,
-        )
+    return LocalCluster(
+        n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None
+    )
+
+
+def _run_dask(fn, items, workers, scheduler, kind, progress, desc):
+    from distributed import Client, as_completed
+
+    cluster = _local_cluster(workers) if kind == LOCAL_CLUSTER else None
     try:
         try:
             client = Client(cluster if cluster is not None else scheduler)
@@ -281,11 +283,7 @@ def shared_scheduler(scheduler: str | None, workers: int) -> Iterator[str | None
     if scheduler != LOCAL_CLUSTER:
         yield scheduler
         return
-    from distributed import LocalCluster
-
-    cluster = LocalCluster(
-        n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None
-    )
+    cluster = _local_cluster(workers)
     try:
         yield cluster.scheduler_address
     finally:

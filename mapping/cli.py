@@ -69,31 +69,13 @@ def _load_config(args: argparse.Namespace):
         raise ConfigError(str(exc)) from None
 
 
-def _params(items) -> dict:
-    """``--param key=value`` items as localizer keyword arguments (TOML values)."""
-    from locmap.config import parse_override
-    from locmap.errors import ConfigError
-
-    out = {}
-    for item in items or ():
-        key, value = parse_override(item)
-        if "." in key:
-            raise ConfigError(f"--param {item!r}: localizer parameters are plain names")
-        out[key] = value
-    return out
-
-
 def _read_covariances(path: str, n: int):
     import numpy as np
 
+    from locmap._io import load_numpy
     from locmap.errors import DatasetFormatError
 
-    try:
-        covs = np.load(path, allow_pickle=False)
-    except FileNotFoundError:
-        raise DatasetFormatError("no such file", path=path) from None
-    except (OSError, ValueError) as exc:
-        raise DatasetFormatError(f"not a readable .npy array ({exc})", path=path) from None
+    covs = load_numpy(path, what=".npy array")
     if not isinstance(covs, np.ndarray) or covs.shape != (n, 3, 3):
         shape = getattr(covs, "shape", None)
         raise DatasetFormatError(f"expected shape ({n}, 3, 3), got {shape}", path=path)
@@ -101,6 +83,7 @@ def _read_covariances(path: str, n: int):
 
 
 def _cmd_map(args: argparse.Namespace) -> int:
+    from locmap.config import parse_params
     from locmap.errors import InputError
     from locmap.heightmap import HeightMap
     from locmap.localization import make_localizer, run_localizer
@@ -128,7 +111,7 @@ def _cmd_map(args: argparse.Namespace) -> int:
     else:
         if args.cov:
             raise InputError("--cov goes with --traj (a localizer gives its own covariances)")
-        localizer = make_localizer(args.localizer, log=log, **_params(args.param))
+        localizer = make_localizer(args.localizer, log=log, **parse_params(args.param))
         traj, covs = run_localizer(log, localizer, seed=args.seed)
         source = args.localizer
     result = build_map(log, traj, cfg, covariances=covs)

@@ -15,7 +15,7 @@ One run scores, on one data set, BP, ELM, FPG (PSO-GSA), EP-FPG and scikit-learn
   are reported.
 
 :func:`run_benchmark` returns the rows (one dict per result, JSON-ready) and writes the PNGs;
-``locmap bench rssi`` and ``benchmarks/rssi.py`` print them.
+``locmap bench rssi`` prints them.
 """
 
 from __future__ import annotations

@@ -14,7 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
-from locmap._io import atomic_path
+from locmap._io import atomic_path, load_numpy
 from locmap.errors import DatasetFormatError
 from rssi.fixes import FixModel
 from rssi.methods import RSSI_METHODS
@@ -75,12 +75,7 @@ def load_fix_model(path: str | os.PathLike) -> FixModel:
     from rssi.network import estimator_from_arrays
 
     path = Path(path)
-    try:
-        data = np.load(path, allow_pickle=False)
-    except FileNotFoundError:
-        raise DatasetFormatError("no such model file", path=path) from None
-    except (OSError, ValueError) as exc:
-        raise DatasetFormatError(f"not a readable .npz model ({exc})", path=path) from None
+    data = load_numpy(path, what=".npz model", missing="no such model file")
     with data:
         try:
             header = json.loads(str(data["header"]))

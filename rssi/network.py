@@ -34,7 +34,7 @@ from sklearn.preprocessing import StandardScaler
 from sklearn.utils.multiclass import check_classification_targets
 from sklearn.utils.validation import check_is_fitted, validate_data
 
-from locmap._io import atomic_path
+from locmap._io import atomic_path, load_numpy
 from locmap.errors import ConfigError, DatasetFormatError
 from rssi.methods import network_class
 
@@ -540,12 +540,7 @@ def estimator_from_arrays(header: dict, arrays, path=None) -> NetworkEstimator:
 def read_model_header(path: str | os.PathLike):
     """Open a model ``.npz`` without unpickling; return ``(header dict, NpzFile)``."""
     path = Path(path)
-    try:
-        data = np.load(path, allow_pickle=False)
-    except FileNotFoundError:
-        raise DatasetFormatError("no such model file", path=path) from None
-    except (OSError, ValueError) as exc:
-        raise DatasetFormatError(f"not a readable .npz model ({exc})", path=path) from None
+    data = load_numpy(path, what=".npz model", missing="no such model file")
     if "header" not in data.files:
         raise DatasetFormatError("no 'header' entry: not a locmap RSSI model", path=path)
     try:

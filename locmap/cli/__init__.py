@@ -11,7 +11,7 @@ import json
 import sys
 from collections.abc import Sequence
 
-from locmap.errors import ConfigError, LocmapError, NotAvailableError
+from locmap.errors import LocmapError, NotAvailableError
 
 __all__ = ["build_parser", "main"]
 
@@ -58,18 +58,6 @@ def _provider(module: str, func: str):
     return getattr(mod, func, None)
 
 
-def _parse_params(items: Sequence[str] | None) -> dict:
-    from locmap.config import parse_override
-
-    params: dict = {}
-    for item in items or ():
-        key, value = parse_override(item)
-        if "." in key:
-            raise ConfigError(f"--param {item!r}: localizer parameters are plain names")
-        params[key] = value
-    return params
-
-
 def _cmd_localizers(args: argparse.Namespace) -> int:
     from locmap.localization import available_localizers, localizer_info
 
@@ -95,7 +83,9 @@ def _cmd_localize(args: argparse.Namespace) -> int:
     log = read_sensorlog(args.log, frames=False)
     # read the reference before any work, so that a bad file fails fast and writes nothing
     reference = read_tum(args.reference) if args.reference else log.truth_trajectory()
-    params = _parse_params(args.param)
+    from locmap.config import parse_params
+
+    params = parse_params(args.param)
     localizer = make_localizer(args.localizer, log=log, **params)
     traj, covs = run_localizer(log, localizer, seed=args.seed)
     header = f"locmap localize --localizer {args.localizer} --log {args.log} seed={args.seed}"
@@ -178,10 +168,10 @@ def _pending(name: str, what: str):
     return run
 
 
-def _add_provided(sub, name: str, module: str, what: str, prefix: str = "") -> None:
+def _add_provided(sub, name: str, module: str, what: str) -> None:
     """Add subcommand ``name`` from its provider module, or a 'not built yet' stub."""
-    configure = _provider(module, f"configure_{prefix}{name.replace('-', '_')}")
-    label = f"{prefix.replace('_', ' ')}{name}"
+    configure = _provider(module, f"configure_{name.replace('-', '_')}")
+    label = name
     if configure is None:
         # no option prefix: whatever follows (``--config x``) is swallowed as positionals, so
         # the command reaches its one-line message instead of an argparse error

@@ -20,7 +20,7 @@ cells, 2.2 GB) is out of reach. Two choices, both from the same terrain function
   0.15 m, mars-v0 0.2 m) of the *ground* (base relief and craters), and rocks of at least
   ``rocks.body_min_diameter_m`` as static spheres (the same spheres as in the truth, 16 to
   a compound body); the surface's height error against the 3 cm truth is what
-  ``benchmarks/sim.py`` reports (``sim_collision_error``); rocks below the body size
+  ``locmap bench sim`` reports (``sim_collision_error``); rocks below the body size
   (under 6 cm tall) exist only in the truth;
 - a **local world** (``region=``) holds only the cells around a strip or a route at a fine
   resolution (5 cm by default) with the rocks baked into the grid: the trials' choice.

@@ -188,7 +188,7 @@ def configure_repeat(parser: argparse.ArgumentParser):
         "bounds on the best accuracy any strip-based classifier can reach, how often each "
         "failure type reproduces and the time noise under any regressor's RMSE "
         "(traversability.data.repeat). With --dataset, the trials of its stratified test "
-        "part (what 'locmap study' and benchmarks.models score). Each repeat is a resumable "
+        "part (what 'locmap study' and 'locmap bench models' score). Each repeat is a resumable "
         "collection in OUT/repeat-K/; the report goes to OUT/repeatability.json. Example: "
         "locmap repeat --trials trials/ --dataset strips.h5 --out repeats/ --workers 2"
     )

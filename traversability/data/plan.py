@@ -291,7 +291,8 @@ def jitter_specs(
     offsets of a trial are drawn from ``trial_seed(seed, trial_id)``, so they depend only on
     the seed and the trial, not on which other trials are jittered. Re-running a plan
     jittered with a few seeds measures how repeatable each trial's outcome is: the label
-    noise that no strip-based model can predict (``benchmarks/repeatability.py``).
+    noise that no strip-based model can predict (``locmap repeat``,
+    :mod:`traversability.data.repeat`).
 
     Parameters
     ----------
