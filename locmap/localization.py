@@ -40,6 +40,7 @@ __all__ = [
     "make_localizer",
     "register",
     "run_localizer",
+    "run_localizer_full",
     "unregister",
 ]
 
@@ -68,6 +69,10 @@ class LogStep:
         Observations at this step, bearing in the base frame.
     landmark_id : (K,) int64
         Identity, -1 when unknown.
+    landmark_elevation_rad : (K,) float64 or None
+        Elevation of each observation above the horizontal (format-2 logs); None in a
+        planar log. Ranges are horizontal and bearings heading-relative in the levelled
+        base frame (:class:`~locmap.sensorlog.LandmarkObservations`).
     rssi_dbm : (A,) float64 or None
         Signal strength of each anchor, NaN = not heard.
     truth_xyz : (3,) float64 or None
@@ -85,6 +90,7 @@ class LogStep:
     rssi_dbm: np.ndarray | None = None
     truth_xyz: np.ndarray | None = None
     truth_quat_xyzw: np.ndarray | None = None
+    landmark_elevation_rad: np.ndarray | None = None
 
     @property
     def truth_se2(self) -> np.ndarray | None:
@@ -123,8 +129,17 @@ class PoseEstimate:
     cov : (3, 3) float64
         Covariance of ``x, y, yaw``; checked symmetric positive semi-definite.
     T_world_base : (4, 4) float64, optional
-        The full pose, when the localizer knows it (ground truth). Mapping otherwise lifts
-        the planar pose with the IMU's roll and pitch.
+        The full pose, when the localizer knows it (ground truth).
+    z : float, optional
+        Height of the base in metres (world frame), when the localizer observes it (SLAM
+        with range-bearing-elevation landmarks). Roll and pitch come from the IMU.
+    z_var : float, optional
+        Variance of ``z`` in m^2 (required with ``z``).
+
+    Notes
+    -----
+    Without ``T_world_base`` and ``z`` the estimate is planar, and mapping lifts it (IMU
+    attitude, odometry-integrated or terrain-relative height).
     """
 
     x: float
@@ -132,6 +147,8 @@ class PoseEstimate:
     yaw: float
     cov: np.ndarray
     T_world_base: np.ndarray | None = None
+    z: float | None = None
+    z_var: float | None = None
 
     def __post_init__(self) -> None:
         for name in ("x", "y", "yaw"):
@@ -146,6 +163,16 @@ class PoseEstimate:
             if T.shape != (4, 4) or not np.all(np.isfinite(T)):
                 raise InputError("PoseEstimate.T_world_base: expected a finite (4, 4) array")
             object.__setattr__(self, "T_world_base", T)
+        if (self.z is None) != (self.z_var is None):
+            raise InputError("PoseEstimate: z and z_var go together")
+        if self.z is not None:
+            z, z_var = float(self.z), float(self.z_var)
+            if not np.isfinite(z):
+                raise InputError(f"PoseEstimate.z: not finite ({z})")
+            if not (np.isfinite(z_var) and z_var >= 0):
+                raise InputError(f"PoseEstimate.z_var: must be finite and >= 0, got {z_var}")
+            object.__setattr__(self, "z", z)
+            object.__setattr__(self, "z_var", z_var)
 
     @property
     def se2(self) -> np.ndarray:
@@ -156,6 +183,23 @@ class PoseEstimate:
     def from_se2(cls, pose, cov, T_world_base=None) -> PoseEstimate:
         """An estimate from ``pose (3,)`` = ``x, y, yaw`` and its covariance ``(3, 3)``."""
         return cls(float(pose[0]), float(pose[1]), float(pose[2]), cov, T_world_base)
+
+    @classmethod
+    def from_xyz_yaw(cls, state, cov4) -> PoseEstimate:
+        """An estimate from ``state (4,)`` = ``x, y, z, yaw`` and its covariance ``(4, 4)``.
+
+        ``cov`` gets the ``x, y, yaw`` block, ``z_var`` the ``z`` diagonal entry.
+        """
+        P = np.asarray(cov4, dtype=np.float64)
+        idx = np.array([0, 1, 3])
+        return cls(
+            float(state[0]),
+            float(state[1]),
+            float(state[3]),
+            P[np.ix_(idx, idx)],
+            z=float(state[2]),
+            z_var=float(P[2, 2]),
+        )
 
 
 @runtime_checkable
@@ -324,6 +368,9 @@ def iter_steps(log: SensorLog, *, with_truth: bool = False):
             landmark_range_m=lm.range_m[a:b].copy(),
             landmark_bearing_rad=lm.bearing_rad[a:b].copy(),
             landmark_id=lm.id[a:b].copy(),
+            landmark_elevation_rad=None
+            if lm.elevation_rad is None
+            else lm.elevation_rad[a:b].copy(),
             rssi_dbm=None if log.rssi_dbm is None else log.rssi_dbm[i].copy(),
             truth_xyz=log.truth_xyz[i].copy() if with_truth else None,
             truth_quat_xyzw=log.truth_quat_xyzw[i].copy() if with_truth else None,
@@ -343,7 +390,10 @@ def initial_estimate(log: SensorLog, cov=None) -> PoseEstimate:
 
     yaw = yaw_from_quat(log.truth_quat_xyzw[0])
     P = np.zeros((3, 3)) if cov is None else cov
-    return PoseEstimate(float(log.truth_xyz[0, 0]), float(log.truth_xyz[0, 1]), yaw, P)
+    x, y, z = (float(v) for v in log.truth_xyz[0])
+    if log.landmarks.has_elevation:  # a 3-D log: the start height is known as well
+        return PoseEstimate(x, y, yaw, P, z=z, z_var=0.0)
+    return PoseEstimate(x, y, yaw, P)
 
 
 def run_localizer(
@@ -371,10 +421,30 @@ def run_localizer(
     -------
     trajectory : Trajectory
         One pose per step at the log's timestamps. Planar estimates get z = 0 and the
+        IMU's roll and pitch (mapping lifts them); estimates with ``z`` keep it, with the
         IMU's roll and pitch; estimates with ``T_world_base`` keep their full pose. A
         smoother's ``finalize`` result replaces the per-step poses.
     covariances : (N, 3, 3) float64
-        The per-step covariances of ``x, y, yaw``.
+        The per-step covariances of ``x, y, yaw``. (The height variances of estimates with
+        ``z`` are in :func:`run_localizer_full`.)
+    """
+    traj, covs, _ = run_localizer_full(
+        log, localizer, seed=seed, initial=initial, progress=progress
+    )
+    return traj, covs
+
+
+def run_localizer_full(
+    log: SensorLog,
+    localizer: Localizer,
+    *,
+    seed: int | None = None,
+    initial: PoseEstimate | None = None,
+    progress: bool | None = None,
+) -> tuple[Trajectory, np.ndarray, np.ndarray | None]:
+    """:func:`run_localizer`, also returning the per-step height variances ``(N,)``.
+
+    The third value is None when the localizer gave no ``z`` (a planar localizer).
     """
     if not isinstance(localizer, Localizer):
         raise InputError(f"{localizer!r} does not implement the Localizer protocol")
@@ -383,6 +453,7 @@ def run_localizer(
     xyz = np.zeros((n, 3))
     quat = np.zeros((n, 4))
     covs = np.zeros((n, 3, 3))
+    z_var = np.full(n, np.nan)
     from tqdm import tqdm
 
     steps = iter_steps(log, with_truth=bool(getattr(localizer, "uses_truth", False)))
@@ -400,8 +471,10 @@ def run_localizer(
         if est.T_world_base is not None:
             xyz[i], quat[i] = se3_to_xyz_quat(est.T_world_base)
         else:
-            xyz[i] = (est.x, est.y, 0.0)
+            xyz[i] = (est.x, est.y, 0.0 if est.z is None else est.z)
             quat[i] = quat_from_rpy(step.imu[0], step.imu[1], est.yaw)
+        if est.z_var is not None:
+            z_var[i] = est.z_var
     traj = Trajectory(log.t, xyz, quat)
     refined = localizer.finalize()
     if refined is not None:
@@ -410,4 +483,4 @@ def run_localizer(
                 f"localizer {name!r}: finalize() must return a Trajectory of {n} poses"
             )
         traj = refined
-    return traj, covs
+    return traj, covs, (None if np.all(np.isnan(z_var)) else z_var)

@@ -6,8 +6,9 @@ One file per run, laid out as DESIGN.md says::
     /truth            t (N,), xyz (N, 3), quat_xyzw (N, 4)
     /odom             t (N,), delta (N, 3)          dx, dy, dyaw in the previous base frame
     /imu              rpy (N, 3), gyro (N, 3)
-    /landmarks        step, range, bearing, id (M,)  ragged over steps; id -1 = unknown
-    /world/landmarks  (L, 2) true positions, for evaluation only
+    /landmarks        step, range, bearing, id (M,)  ragged over steps; id -1 = unknown;
+                      elevation (M,) from format 2 on (absent: a planar log)
+    /world/landmarks  (L, 2) or (L, 3) true positions, for evaluation only
     /rssi             values (N, A) dBm, NaN = not heard; anchors (A, 3)
     /frames           step (F,), depth (F, H, W) uint16 mm (0 = no return), K (3, 3),
                       T_base_cam (4, 4)                                   [optional group]
@@ -33,6 +34,7 @@ from locmap.errors import DatasetFormatError, InputError
 
 __all__ = [
     "FORMAT_VERSION",
+    "READABLE_VERSIONS",
     "DepthFrames",
     "LandmarkObservations",
     "SensorLog",
@@ -43,7 +45,10 @@ __all__ = [
 ]
 
 #: Version of the HDF5 layout; readers refuse other versions.
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2
+
+#: Versions :func:`read_sensorlog` reads: 1 has no landmark elevation (planar mode).
+READABLE_VERSIONS = (1, 2)
 
 
 @dataclass(frozen=True)
@@ -54,6 +59,11 @@ class SensorNoise:
     odometry motion models of Thrun et al. (2005): ``std_xy = odom_xy_per_m * d + odom_floor_m``
     and ``std_yaw = odom_yaw_per_rad * |dyaw| + odom_yaw_per_m * d + odom_floor_rad``, with
     ``d`` the step's distance. Localizers use it to grow their covariances.
+
+    ``odom_lateral_per_m`` is the sideways (base y) term when it differs from the forward
+    one (``None``: the same as ``odom_xy_per_m``; ``0``: no lateral noise, as the
+    PythonRobotics scenarios). ``landmark_elevation_rad`` is the elevation noise of the
+    range-bearing-elevation landmark sensor (format-2 logs).
     """
 
     odom_xy_per_m: float = 0.02
@@ -66,10 +76,14 @@ class SensorNoise:
     landmark_range_m: float = 0.05
     landmark_bearing_rad: float = 0.01
     rssi_db: float = 2.0
+    landmark_elevation_rad: float = 0.01
+    odom_lateral_per_m: float | None = None
 
     def __post_init__(self) -> None:
         for f in fields(self):
             v = getattr(self, f.name)
+            if v is None and f.name == "odom_lateral_per_m":
+                continue
             if not (isinstance(v, (int, float)) and np.isfinite(v) and v >= 0):
                 raise InputError(f"SensorNoise.{f.name}: must be a finite number >= 0, got {v!r}")
 
@@ -78,12 +92,13 @@ class SensorNoise:
         delta = np.asarray(delta, dtype=float)
         d = np.hypot(delta[..., 0], delta[..., 1])
         s_xy = self.odom_xy_per_m * d + self.odom_floor_m
+        s_lat = s_xy if self.odom_lateral_per_m is None else self.odom_lateral_per_m * d
         s_yaw = (
             self.odom_yaw_per_rad * np.abs(delta[..., 2])
             + self.odom_yaw_per_m * d
             + self.odom_floor_rad
         )
-        return np.stack([s_xy, s_xy, s_yaw], axis=-1)
+        return np.stack([s_xy, s_lat, s_yaw], axis=-1)
 
     def odom_cov(self, delta) -> np.ndarray:
         """Covariance (3, 3) of one odometry increment ``delta (3,)``."""
@@ -125,18 +140,37 @@ class LandmarkObservations:
         In the base frame, counter-clockwise from its x axis.
     id : (M,) int64
         Landmark identity, -1 when the association is unknown.
+    elevation_rad : (M,) float64 or None
+        Angle of the landmark above the horizontal plane through the base origin; None in a
+        planar log (format 1).
+
+    Notes
+    -----
+    The sensor reports in the *levelled* base frame (the base frame turned by the IMU's
+    roll and pitch back to the horizontal): ``range_m`` is the horizontal distance,
+    ``bearing_rad`` the heading-relative angle in the horizontal plane and
+    ``elevation_rad = atan2(dz, range_m)``, so a planar filter reads the first two as
+    before and a 3-D one adds the third.
     """
 
     step: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
     range_m: np.ndarray = field(default_factory=lambda: np.zeros(0))
     bearing_rad: np.ndarray = field(default_factory=lambda: np.zeros(0))
     id: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
+    elevation_rad: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         self.step = np.asarray(self.step, dtype=np.int64).reshape(-1)
         self.range_m = np.asarray(self.range_m, dtype=np.float64).reshape(-1)
         self.bearing_rad = np.asarray(self.bearing_rad, dtype=np.float64).reshape(-1)
         self.id = np.asarray(self.id, dtype=np.int64).reshape(-1)
+        if self.elevation_rad is not None:
+            self.elevation_rad = np.asarray(self.elevation_rad, dtype=np.float64).reshape(-1)
+
+    @property
+    def has_elevation(self) -> bool:
+        """Whether the observations carry elevation (a format-2, 3-D log)."""
+        return self.elevation_rad is not None
 
     def __len__(self) -> int:
         return int(self.step.shape[0])
@@ -303,9 +337,20 @@ class SensorLog:
                 fail("landmarks.bearing_rad", "bearings must be finite")
             if np.any(lm.id < -1):
                 fail("landmarks.id", "ids must be >= 0, or -1 for unknown association")
+        if lm.elevation_rad is not None:
+            if lm.elevation_rad.shape != (m,):
+                fail(
+                    "landmarks.elevation_rad",
+                    f"expected shape ({m},), got {lm.elevation_rad.shape}",
+                )
+            if not np.all(np.isfinite(lm.elevation_rad)):
+                fail("landmarks.elevation_rad", "elevations must be finite")
         self.world_landmarks = arr("world_landmarks", self.world_landmarks)
         if self.world_landmarks.ndim != 2 or self.world_landmarks.shape[1] not in (2, 3):
-            fail("world_landmarks", f"expected shape (L, 2), got {self.world_landmarks.shape}")
+            fail(
+                "world_landmarks",
+                f"expected shape (L, 2) or (L, 3), got {self.world_landmarks.shape}",
+            )
 
         if (self.rssi_dbm is None) != (self.rssi_anchors is None):
             fail("rssi_dbm", "rssi_dbm and rssi_anchors must be given together")
@@ -427,6 +472,8 @@ def write_sensorlog(path: str | os.PathLike, log: SensorLog) -> Path:
         _put(g, "range", log.landmarks.range_m)
         _put(g, "bearing", log.landmarks.bearing_rad)
         _put(g, "id", log.landmarks.id)
+        if log.landmarks.elevation_rad is not None:
+            _put(g, "elevation", log.landmarks.elevation_rad)
         _put(h5.create_group("world"), "landmarks", log.world_landmarks)
         if log.rssi_dbm is not None:
             g = h5.create_group("rssi")
@@ -482,10 +529,10 @@ def read_sensorlog(path: str | os.PathLike, *, frames: bool = True) -> SensorLog
         version = meta.attrs.get("format_version")
         if version is None:
             raise DatasetFormatError("missing attribute", path=path, field="/meta@format_version")
-        if int(version) != FORMAT_VERSION:
+        if int(version) not in READABLE_VERSIONS:
             raise DatasetFormatError(
                 f"format version {int(version)} is not supported (this locmap reads "
-                f"version {FORMAT_VERSION})",
+                f"versions {', '.join(map(str, READABLE_VERSIONS))})",
                 path=path,
                 field="/meta@format_version",
             )
@@ -535,6 +582,11 @@ def read_sensorlog(path: str | os.PathLike, *, frames: bool = True) -> SensorLog
             range_m=read_dataset(h5, "landmarks/range", path),
             bearing_rad=read_dataset(h5, "landmarks/bearing", path),
             id=read_dataset(h5, "landmarks/id", path),
+            elevation_rad=(
+                read_dataset(h5, "landmarks/elevation", path)
+                if int(version) >= 2 and "landmarks/elevation" in h5
+                else None
+            ),
         )
         log.world_landmarks = read_dataset(h5, "world/landmarks", path)
         log.rssi_dbm = rssi

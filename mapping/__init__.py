@@ -6,7 +6,8 @@ point heights into cells and carries each frame's pose uncertainty into a varian
 ``octree`` (:mod:`mapping.octree`, voxels in :mod:`mapping.voxels`) is the thesis's OctoMap
 pipeline (Open3D octrees per submap, Algorithm 2). :func:`build_height_map`
 (:mod:`mapping.build`) runs a SensorLog and a trajectory through it, with the frames' poses
-from :mod:`mapping.poses`; :mod:`mapping.fill` fills holes (Algorithm 4);
+from :mod:`mapping.poses` (planar ones lifted, their heights registered to the terrain mapped
+so far by :mod:`mapping.terrain`); :mod:`mapping.fill` fills holes (Algorithm 4);
 :mod:`mapping.metrics` scores a map against the truth.
 
 The public names are re-exported lazily (PEP 562), so ``import mapping`` (and the CLI
@@ -49,6 +50,8 @@ __getattr__, __dir__, __all__ = lazy_exports(
         "OctreeAccumulator": "octree",
         "VoxelStore": "voxels",
         "algorithm2": "octree",
+        "TerrainHeight": "terrain",
+        "apply_height_corrections": "terrain",
         "AnalyticTerrain": "synthetic",
         "attach_frames": "synthetic",
         "render_depth": "synthetic",

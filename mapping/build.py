@@ -3,15 +3,18 @@
 :func:`build_map` runs a whole :class:`~locmap.sensorlog.SensorLog` with a trajectory
 through a :class:`~mapping.builder.HeightMapBuilder`: it lifts planar estimates to SE(3)
 (:func:`~mapping.poses.lift_trajectory`), pairs each depth frame with its pose and
-covariance (:func:`~mapping.poses.frame_poses`), integrates the frames, and fills holes.
+covariance (:func:`~mapping.poses.frame_poses`), registers the lifted heights to the
+terrain mapped so far (:class:`~mapping.terrain.TerrainHeight`, when
+:attr:`MapConfig.terrain_height` says so), integrates the frames, and fills holes.
 :class:`MapConfig` says how (backend, resolution, filters, filling).
 """
 
 from __future__ import annotations
 
+import math
 import time
 import warnings
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, fields
 from typing import Literal
 
 import numpy as np
@@ -26,6 +29,7 @@ from mapping.cloud import check_intrinsics, check_transform
 from mapping.fill import fill_height_map
 from mapping.grid import R200_DEPTH_SIGMA, check_bounds
 from mapping.poses import auto_bounds, frame_poses, lift_trajectory
+from mapping.terrain import TerrainHeight, apply_height_corrections
 
 __all__ = ["MapBuild", "MapConfig", "build_height_map", "build_map"]
 
@@ -79,6 +83,23 @@ class MapConfig:
         heights are all exactly zero (what planar localizers return).
     max_dt : float
         Largest time difference between a frame and the pose used for it, seconds.
+    terrain_height : {"auto", "always", "never"}
+        Terrain-relative height (:class:`~mapping.terrain.TerrainHeight`): register each
+        frame's ground near the rover, in z, to the map built so far, and write the
+        corrected heights into the trajectory. "auto" does it for lifted trajectories only
+        (planar localizers: dead reckoning, RSSI), never for one whose heights were given
+        (ground truth, localizers that observe z); "always" also corrects given heights;
+        "never" keeps the lifted heights (the behaviour before this option).
+    terrain_radius_m : float
+        Only the frame's points within this horizontal distance of the base are registered.
+    terrain_min_points : int
+        Fewest such points on already measured cells for a frame to be registered (else
+        the lifted height increment is kept).
+    terrain_pixel_stride : int
+        Pixels sampled for the registration: every n-th along both image axes.
+    terrain_fit : {"plane", "offset"}
+        "plane": the offset at the base of a plane fitted to the height differences (z,
+        roll and pitch, the tilt regularised to the IMU's noise); "offset": their median.
     """
 
     resolution: float = 0.05
@@ -110,6 +131,11 @@ class MapConfig:
     fill_max_iterations: int | None = None
     lift: Literal["auto", "always", "never"] = "auto"
     max_dt: float = 0.01
+    terrain_height: Literal["auto", "always", "never"] = "auto"
+    terrain_radius_m: float = 4.0
+    terrain_min_points: int = 100
+    terrain_pixel_stride: int = 4
+    terrain_fit: Literal["plane", "offset"] = "plane"
 
     def __post_init__(self) -> None:
         if not (isinstance(self.resolution, (int, float)) and self.resolution > 0):
@@ -129,11 +155,25 @@ class MapConfig:
                 raise ConfigError(f"{name}: must be >= 1, got {getattr(self, name)}")
         if self.margin < 0 or self.max_dt < 0:
             raise ConfigError("margin and max_dt must be >= 0")
+        if self.terrain_height not in ("auto", "always", "never"):
+            raise ConfigError(
+                f"terrain_height: expected 'auto', 'always' or 'never', got {self.terrain_height!r}"
+            )
+        if not (isinstance(self.terrain_radius_m, (int, float)) and self.terrain_radius_m > 0):
+            raise ConfigError(f"terrain_radius_m: must be > 0, got {self.terrain_radius_m!r}")
+        if self.terrain_fit not in ("plane", "offset"):
+            raise ConfigError(
+                f"terrain_fit: expected 'plane' or 'offset', got {self.terrain_fit!r}"
+            )
+        for name in ("terrain_min_points", "terrain_pixel_stride"):
+            if getattr(self, name) < 1:
+                raise ConfigError(f"{name}: must be >= 1, got {getattr(self, name)}")
 
     def builder_options(self) -> dict:
         """The keyword arguments of :class:`HeightMapBuilder` this config sets."""
         skip = {"resolution", "backend", "bounds", "margin", "fill", "fill_max_iterations"}
         skip |= {"lift", "max_dt", "frame_stride"}
+        skip |= {f.name for f in fields(self) if f.name.startswith("terrain_")}
         return {k: v for k, v in asdict(self).items() if k not in skip}
 
 
@@ -151,7 +191,8 @@ class MapBuild:
         Frames used and skipped, pixels without return, points in and out of bounds,
         coverage, cells filled, timings, backend statistics.
     trajectory : Trajectory
-        The (lifted) trajectory the frames were placed with.
+        The trajectory the frames were placed with: lifted, and with terrain-relative
+        heights when :attr:`MapConfig.terrain_height` applied.
     config : MapConfig
     """
 
@@ -224,12 +265,45 @@ def build_map(
     bounds = config.bounds if config.bounds is not None else auto_bounds(log, T_wb[use], config)
     builder = HeightMapBuilder.from_config(bounds, config)
     frames = np.flatnonzero(use)
+    lifted = traj is not trajectory
+    terrain = None
+    if config.terrain_height == "always" or (config.terrain_height == "auto" and lifted):
+        terrain = TerrainHeight(
+            bounds,
+            config.resolution,
+            radius_m=config.terrain_radius_m,
+            min_points=config.terrain_min_points,
+            pixel_stride=config.terrain_pixel_stride,
+            min_depth=config.min_depth,
+            max_depth=config.max_depth,
+            fit=config.terrain_fit,
+            tilt_std_rad=math.sqrt(2.0) * max(log.noise.imu_rp_rad, 1e-4),
+        )
+    t_terrain = 0.0
     disable = None if progress is None else not progress
     for f in tqdm(frames, desc=f"map ({config.backend})", disable=disable, leave=False):
         T_base = T_wb[f]
         cov = None if cov6 is None else cov6[pose_idx[f]]
+        if terrain is not None:
+            t1 = time.perf_counter()
+            T_base, var_z = terrain.register(
+                fr.depth_mm[f],
+                fr.K,
+                T_base,
+                fr.T_base_cam,
+                t=float(traj.t[pose_idx[f]]),
+                prior_var_m2=None if cov is None else float(cov[2, 2]),
+            )
+            if cov is not None:
+                cov = cov.copy()
+                cov[2, 2] = var_z
+            t_terrain += time.perf_counter() - t1
         builder.integrate_frame(
             fr.depth_mm[f], fr.K, T_base @ fr.T_base_cam, cov, T_world_base=T_base
+        )
+    if terrain is not None:
+        traj, cov6 = apply_height_corrections(
+            traj, terrain.frame_t, terrain.frame_correction_m, cov6, terrain.frame_var_m2
         )
     t_integrate = time.perf_counter() - t0
     raw = builder.height_map()
@@ -242,7 +316,11 @@ def build_map(
         {
             "frames_total": len(fr),
             "frames_without_pose": int(np.count_nonzero(no_pose)),
-            "lifted": traj is not trajectory,
+            "lifted": lifted,
+            "terrain_height": terrain is not None,
+            "terrain_frames_registered": 0 if terrain is None else terrain.frames_registered,
+            "terrain_final_correction_m": 0.0 if terrain is None else terrain.correction_m,
+            "terrain_s": t_terrain,
             "bounds": tuple(float(b) for b in bounds),
             "shape": raw.shape,
             "coverage": raw.coverage,

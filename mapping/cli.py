@@ -138,6 +138,10 @@ def _cmd_map(args: argparse.Namespace) -> int:
         "coverage": st["coverage"],
         "cells_filled": st["cells_filled"],
         "lifted": st["lifted"],
+        "terrain_height": st["terrain_height"],
+        "terrain_frames_registered": st["terrain_frames_registered"],
+        # the height of the poses the frames were placed with, against the log's truth
+        "z_rmse_m": _z_rmse(log, result.trajectory),
         "seconds": st["total_s"],
     }
     if truth is not None:
@@ -159,6 +163,10 @@ def _cmd_map(args: argparse.Namespace) -> int:
     )
     if st["frames_without_pose"]:
         print(f"  {st['frames_without_pose']} frames had no pose within {cfg.max_dt} s: skipped")
+    how = "lifted" if st["lifted"] else "given"
+    if st["terrain_height"]:
+        how += f", terrain-relative ({st['terrain_frames_registered']} frames registered)"
+    print(f"  heights {how}: RMSE {summary['z_rmse_m']:.4f} m against the log's truth")
     if truth is not None:
         e, m = summary["error"], summary["error_measured"]
         print(
@@ -168,6 +176,13 @@ def _cmd_map(args: argparse.Namespace) -> int:
     else:
         print("  no --truth given: map error not computed")
     return 0
+
+
+def _z_rmse(log, trajectory) -> float:
+    import numpy as np
+
+    z_true = np.interp(trajectory.t, log.t, log.truth_xyz[:, 2])
+    return float(np.sqrt(np.mean((trajectory.xyz[:, 2] - z_true) ** 2)))
 
 
 def configure_bench_mapping(parser: argparse.ArgumentParser):

@@ -7,17 +7,27 @@ prints them as JSON lines and a table per benchmark. Times are wall-clock
 loaded machine a wall-clock median includes the time the scheduler gave to others.
 
 * :func:`bench_accuracy`: ATE (aligned and not), RPE, landmark error, spurious landmarks and
-  mean NEES over Monte Carlo runs of the PythonRobotics-like scenario, for dead reckoning and
-  the four SLAM localizers, with known and unknown association.
+  mean NEES over Monte Carlo runs of the PythonRobotics-like scenarios (:data:`SCENARIOS`),
+  for dead reckoning and the four SLAM localizers, with known and unknown association. The
+  ATE is given twice: ``ate_m`` of the localizer's trajectory (iSAM2's smoothed one after
+  ``finalize``) and ``ate_causal_m`` of the per-step estimates that ``step`` returned, which
+  is what a filter reports and what the smoother knew at each step (equal to ``ate_m`` for
+  the filters).
 * :func:`bench_log`: the same scores on one given SensorLog (a simulated world's log).
 * :func:`bench_ekf_scaling`: EKF update and step cost for K landmarks, with filterpy's dense
   EKF update measured in the same run as the reference.
+* :func:`bench_ekf3d_step`: EKF step cost at K landmarks in 3-D mode (range, bearing and
+  elevation; state x, y, z, yaw and 3-D landmarks) and in planar mode on the same steps.
 * :func:`bench_fastslam_scaling`: FastSLAM cost per step for M particles and K landmarks.
 * :func:`bench_isam2`: iSAM2 cost per step over a 300-step, 50-landmark log.
+
+The accuracy side (scenarios, Monte Carlo runs, the step-by-step runner) is in
+:mod:`slam.bench_mc`.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import os
 import time
 from collections.abc import Sequence
@@ -26,164 +36,35 @@ import numpy as np
 
 from locmap.bench import best_of
 from locmap.errors import ConfigError
-from locmap.localization import LogStep, PoseEstimate, initial_estimate, iter_steps
-from locmap.metrics import chi2_bounds
-from locmap.parallel import map_tasks, spawn_seeds
+from locmap.localization import LogStep, PoseEstimate
 from locmap.sensorlog import SensorLog, SensorNoise
-from locmap.trajectory import Trajectory
+from slam.bench_mc import (
+    DEFAULT_SCENARIOS,
+    SCENARIOS,
+    SLAM_LOCALIZERS,
+    bench_accuracy,
+    bench_log,
+    run_steps,
+    scenario_log,
+)
 
 __all__ = [
+    "DEFAULT_SCENARIOS",
+    "SCENARIOS",
     "SLAM_LOCALIZERS",
     "bench_accuracy",
+    "bench_ekf3d_step",
     "bench_ekf_large_log",
     "bench_ekf_scaling",
     "bench_fastslam_scaling",
     "bench_isam2",
     "bench_log",
     "bench_slam",
+    "scenario_log",
 ]
-
-#: Localizers the accuracy benchmark compares.
-SLAM_LOCALIZERS = ("dead-reckoning", "ekf-slam", "fastslam1", "fastslam2", "isam2")
 
 #: The benchmark groups of :func:`bench_slam`.
 GROUPS = ("accuracy", "ekf", "fastslam", "isam2")
-
-
-def _make(name: str, noise: SensorNoise, association: str):
-    if name == "dead-reckoning":
-        from locmap.localizers import DeadReckoning
-
-        return DeadReckoning(noise=noise)
-    if name == "ekf-slam":
-        from slam.ekf import EKFSlam
-
-        return EKFSlam(noise=noise, association=association)
-    if name in ("fastslam1", "fastslam2"):
-        from slam.fastslam import FastSLAM1, FastSLAM2
-
-        cls = FastSLAM1 if name == "fastslam1" else FastSLAM2
-        return cls(noise=noise, association=association)
-    if name == "isam2":
-        from slam.isam import ISAM2Slam
-
-        return ISAM2Slam(noise=noise, association=association)
-    raise ValueError(name)
-
-
-def _run(log: SensorLog, loc, seed: int):
-    """Run ``loc`` over ``log``: trajectory (smoothed if any), per-step estimates and times."""
-    loc.reset(initial_estimate(log), seed=seed)
-    n = log.n_steps
-    est = np.zeros((n, 3))
-    covs = np.zeros((n, 3, 3))
-    times = np.zeros(n)
-    cpu = np.zeros(n)
-    for st in iter_steps(log):
-        t0, c0 = time.perf_counter(), time.process_time()
-        e = loc.step(st)
-        times[st.index] = time.perf_counter() - t0
-        cpu[st.index] = time.process_time() - c0
-        est[st.index] = e.se2
-        covs[st.index] = e.cov
-    traj = loc.finalize()
-    if traj is None:
-        traj = Trajectory.from_se2(
-            log.t, est, roll_rad=log.imu_rpy[:, 0], pitch_rad=log.imu_rpy[:, 1]
-        )
-    return traj, est, covs, times, cpu
-
-
-def _score(log: SensorLog, name: str, association: str, seed: int, true_lm) -> dict:
-    from slam.evaluate import score_run
-
-    loc = _make(name, log.noise, association)
-    traj, est, covs, times, _ = _run(log, loc, seed)
-    lm = loc.landmark_map()[0] if hasattr(loc, "landmark_map") else None
-    row = score_run(log, traj, covs, lm, true_landmarks=true_lm, filtered_se2=est)
-    if lm is None:  # no map (dead reckoning): the same columns, empty
-        for key in ("lm_rmse_m", "lm_matched", "lm_spurious", "lm_estimated"):
-            row[key] = float("nan")
-        row["lm_true"] = len(true_lm)
-    row["ms_per_step"] = 1e3 * float(np.mean(times))
-    return row
-
-
-def _accuracy_task(item) -> list[dict]:
-    from slam.evaluate import observed_landmarks
-    from slam.scenarios import pythonrobotics_log
-
-    seed, association, names = item
-    log = pythonrobotics_log(seed, known_association=association == "known")
-    ref = log if association == "known" else pythonrobotics_log(seed, known_association=True)
-    true_lm = observed_landmarks(log, ref)
-    rows = []
-    for name in names:
-        assoc = "known" if association == "known" else "nn"
-        row = _score(log, name, assoc, seed, true_lm)
-        row.update(localizer=name, association=association, seed=seed)
-        rows.append(row)
-    return rows
-
-
-def bench_accuracy(
-    n_runs: int = 50,
-    *,
-    seed: int = 0,
-    associations=("known", "nn"),
-    localizers=SLAM_LOCALIZERS,
-    workers: int = 1,
-    progress: bool | None = None,
-) -> list[dict]:
-    """Monte Carlo accuracy on the PythonRobotics-like scenario (see :mod:`slam.scenarios`).
-
-    Returns
-    -------
-    list of dict
-        One row per (association, localizer): means over the runs of ``ate_m``,
-        ``ate_se2_m``, ``rpe_m``, ``lm_rmse_m``, ``lm_spurious``, ``nees`` (per-run mean pose
-        NEES of the per-step estimates, whose 95 % band for a consistent filter over
-        ``n_runs`` runs is ``nees_lo``..``nees_hi``), ``ms_per_step``, and ``ate_vs_dr``
-        (dead reckoning's mean ATE over this one's).
-    """
-    seeds = spawn_seeds(seed, n_runs)
-    items = [(s, a, tuple(localizers)) for a in associations for s in seeds]
-    results = map_tasks(_accuracy_task, items, workers=workers, progress=progress, desc="slam mc")
-    flat = [r for rows in results for r in rows]
-    lo, hi = chi2_bounds(3, n_runs)
-    out = []
-    for a in associations:
-        dr = [
-            r["ate_m"] for r in flat if r["association"] == a and r["localizer"] == "dead-reckoning"
-        ]
-        for name in localizers:
-            rows = [r for r in flat if r["association"] == a and r["localizer"] == name]
-            agg = {"bench": "slam_accuracy", "scenario": "pythonrobotics", "association": a}
-            agg.update(localizer=name, runs=len(rows))
-            for key in ("ate_m", "ate_se2_m", "rpe_m", "lm_rmse_m", "lm_spurious", "nees"):
-                vals = [r[key] for r in rows if key in r]
-                agg[key] = float(np.nanmean(vals)) if vals else float("nan")
-            agg["lm_true"] = float(np.mean([r.get("lm_true", 0) for r in rows]))
-            agg["nees_lo"], agg["nees_hi"] = lo, hi
-            agg["ms_per_step"] = float(np.mean([r["ms_per_step"] for r in rows]))
-            agg["ate_vs_dr"] = float(np.mean(dr) / agg["ate_m"]) if dr else float("nan")
-            out.append(agg)
-    return out
-
-
-def bench_log(log: SensorLog, *, seed: int = 0, localizers=SLAM_LOCALIZERS) -> list[dict]:
-    """Accuracy of each localizer on one SensorLog (association: known if ids, else nn)."""
-    from slam.evaluate import observed_landmarks
-
-    association = "known" if np.all(log.landmarks.id >= 0) else "nn"
-    true_lm = observed_landmarks(log)
-    rows = []
-    for name in localizers:
-        row = {"bench": "slam_log", "world": log.world_id, "association": association}
-        row["localizer"] = name
-        row.update(_score(log, name, association, seed, true_lm))
-        rows.append(row)
-    return rows
 
 
 def _landmark_field(k: int, seed: int):
@@ -282,6 +163,132 @@ def bench_ekf_scaling(
     return rows
 
 
+def _ekf_case_steps(k: int, seed: int, obs_per_step: int, noise: SensorNoise):
+    """The steps of :func:`bench_ekf_scaling`'s K-landmark case, with synthetic elevations.
+
+    The planar observations are drawn as that case draws them (same generator, same order):
+    the K initial observations from the start (here a step 0 instead of ``add_landmarks``),
+    10 mixing steps and 20 timed steps of ``obs_per_step`` observations, standing at the
+    origin. The landmarks get heights uniform in -2..2 m and each observation the elevation
+    ``atan2(h, r)`` plus ``landmark_elevation_rad`` noise, from a second generator (so the
+    planar draws stay those of the planar case).
+
+    Returns
+    -------
+    init, mixing, timed : LogStep, list of LogStep, list of LogStep
+        Steps with ``landmark_elevation_rad``; :func:`_planar` drops it.
+    update_ids : (100,) int64
+        The landmarks of the planar case's 100 single updates.
+    update_z : (100, 3) float64
+        Their noiseless range, bearing and elevation from the origin.
+    """
+    rng = np.random.default_rng(seed)
+    rng_e = np.random.default_rng([seed, 3])
+    lms, z0 = _landmark_field(k, seed)
+    heights = rng_e.uniform(-2.0, 2.0, k)
+    pose = np.zeros(3)
+    still = (0.0, 0.0, 0.0)
+
+    def with_elevation(st: LogStep) -> LogStep:
+        r = np.linalg.norm(lms[st.landmark_id] - pose[:2], axis=1)
+        e = np.arctan2(heights[st.landmark_id], r)
+        e = e + noise.landmark_elevation_rad * rng_e.standard_normal(e.shape)
+        return dataclasses.replace(st, landmark_elevation_rad=e)
+
+    z = z0 + rng.standard_normal(z0.shape) * [0.05, 0.01]
+    init = LogStep(
+        index=0,
+        t=0.0,
+        odom=np.zeros(3),
+        imu=np.zeros(3),
+        landmark_range_m=np.abs(z[:, 0]),
+        landmark_bearing_rad=z[:, 1],
+        landmark_id=np.arange(k, dtype=np.int64),
+    )
+    m = min(obs_per_step, k)
+    mixing = [
+        _obs_step(i, lms, rng.choice(k, size=m, replace=False), pose, noise, rng, odom=still)
+        for i in range(1, 11)
+    ]
+    j = rng.integers(0, k, size=100)  # the planar case's single updates
+    r_j = np.linalg.norm(lms[j], axis=1)
+    z_j = np.column_stack([r_j, np.arctan2(lms[j, 1], lms[j, 0]), np.arctan2(heights[j], r_j)])
+    timed = [
+        _obs_step(100 + i, lms, rng.choice(k, size=m, replace=False), pose, noise, rng, still)
+        for i in range(20)
+    ]
+    return (
+        with_elevation(init),
+        [with_elevation(s) for s in mixing],
+        [with_elevation(s) for s in timed],
+        j,
+        z_j,
+    )
+
+
+def _planar(st: LogStep) -> LogStep:
+    return dataclasses.replace(st, landmark_elevation_rad=None)
+
+
+def bench_ekf3d_step(ks=(500,), *, seed: int = 0, obs_per_step: int = 10) -> list[dict]:
+    """EKF-SLAM step cost with K landmarks in 3-D mode, and in planar mode on the same steps.
+
+    The case of :func:`bench_ekf_scaling` with synthetic elevations
+    (:func:`_ekf_case_steps`): a step 0 maps the K landmarks from an uncertain start, 10
+    steps mix the correlations, and 20 steps (prediction plus ``obs_per_step`` updates) are
+    timed (median) with :meth:`EKFSlam.step`, as the planar row times it; then 100 single
+    :meth:`EKFSlam.update` calls (median, ``update_ms``: the issue's per-update figure).
+    ``planar_*`` time the same steps and updates without elevations in the same run (state
+    ``3 + 2K`` against ``4 + 3K``).
+    """
+    from slam.ekf import EKFSlam
+
+    noise = SensorNoise()
+    P0 = np.diag([0.05**2, 0.05**2, 0.01**2])
+    rows = []
+    for k in ks:
+        init, mixing, timed, upd_ids, upd_z = _ekf_case_steps(k, seed, obs_per_step, noise)
+        row = {"bench": "ekf3d_step", "landmarks": k, "obs_per_step": min(obs_per_step, k)}
+        for mode in ("3d", "planar"):
+            ekf = EKFSlam(noise=noise, association="known")
+            if mode == "3d":
+                ekf.reset(PoseEstimate(0.0, 0.0, 0.0, P0, z=0.0, z_var=0.05**2))
+                steps = [init, *mixing, *timed]
+            else:
+                ekf.reset(PoseEstimate(0.0, 0.0, 0.0, P0))
+                steps = [_planar(s) for s in (init, *mixing, *timed)]
+            est = None
+            for st in steps[:11]:
+                est = ekf.step(st)
+            t_step, c_step = [], []
+            for st in steps[11:]:
+                t0, c0 = time.perf_counter(), time.process_time()
+                est = ekf.step(st)
+                t_step.append(time.perf_counter() - t0)
+                c_step.append(time.process_time() - c0)
+            # a filter without a 3-D mode ignores the elevations: no 3-D timing then
+            three_d = est.z is not None
+            t_upd = []
+            if mode == "planar" or three_d:
+                zs = upd_z if three_d else upd_z[:, :2]
+                for a in range(len(upd_ids)):  # slot j is landmark j: step 0 mapped them in order
+                    t0 = time.perf_counter()
+                    ekf.update(int(upd_ids[a]), zs[a])
+                    t_upd.append(time.perf_counter() - t0)
+            if mode == "3d":
+                row["three_d"] = three_d
+                row["state_dim"] = int(ekf.mean.size)
+                nan = float("nan")
+                row["step_ms"] = 1e3 * float(np.median(t_step)) if three_d else nan
+                row["step_cpu_ms"] = 1e3 * float(np.median(c_step)) if three_d else nan
+                row["update_ms"] = 1e3 * float(np.median(t_upd)) if three_d else nan
+            else:
+                row["planar_step_ms"] = 1e3 * float(np.median(t_step))
+                row["planar_update_ms"] = 1e3 * float(np.median(t_upd))
+        rows.append(row)
+    return rows
+
+
 def bench_ekf_large_log(*, seed: int = 0, n_landmarks: int = 500) -> list[dict]:
     """EKF-SLAM over one lap of :func:`slam.scenarios.large_loop_log` (known association).
 
@@ -294,7 +301,7 @@ def bench_ekf_large_log(*, seed: int = 0, n_landmarks: int = 500) -> list[dict]:
 
     log = large_loop_log(seed, n_landmarks=n_landmarks)
     ekf = EKFSlam(noise=log.noise, association="known")
-    traj, _, _, times, cpu = _run(log, ekf, seed)
+    traj, _, _, times, cpu = run_steps(log, ekf, seed)
     n_obs = np.diff(log.landmark_slices())
     return [
         {
@@ -437,7 +444,7 @@ def bench_isam2(
             known_association=assoc == "known",
         )
         loc = ISAM2Slam(noise=log.noise, association="known" if assoc == "known" else "nn")
-        traj, _, _, times, cpu = _run(log, loc, seed)
+        traj, _, _, times, cpu = run_steps(log, loc, seed)
         ms = 1e3 * times
         rows.append(
             {
@@ -471,9 +478,10 @@ def bench_slam(
     Parameters
     ----------
     quick : bool
-        Small sizes (a smoke test, not the reported figures): at most 2 Monte Carlo runs with
-        known association (dead reckoning and EKF-SLAM), 10 and 50 EKF landmarks, 20 FastSLAM
-        particles and landmarks, a 60-step iSAM2 log.
+        Small sizes (a smoke test, not the reported figures): at most 2 Monte Carlo runs of
+        each default scenario with known association (dead reckoning, EKF-SLAM, iSAM2), 10
+        and 50 EKF landmarks (no 3-D row), 20 FastSLAM particles and landmarks, a 60-step
+        iSAM2 log.
     what : sequence of str, optional
         Groups of :data:`GROUPS` (all by default).
     runs : int
@@ -489,8 +497,8 @@ def bench_slam(
     Returns
     -------
     list of dict
-        ``slam_log`` (with ``log``), ``isam2_steps``, ``ekf_scaling``, ``ekf_large_log``,
-        ``fastslam_scaling`` and ``slam_accuracy`` rows, in that order.
+        ``slam_log`` (with ``log``), ``isam2_steps``, ``ekf_scaling``, ``ekf3d_step``,
+        ``ekf_large_log``, ``fastslam_scaling`` and ``slam_accuracy`` rows, in that order.
 
     Raises
     ------
@@ -524,13 +532,14 @@ def bench_slam(
                 min(runs, 2),
                 seed=seed,
                 associations=("known",),
-                localizers=("dead-reckoning", "ekf-slam"),
+                localizers=("dead-reckoning", "ekf-slam", "isam2"),
             )
     else:
         if "isam2" in what:
             rows += bench_isam2(seed=seed)
         if "ekf" in what:
             rows += bench_ekf_scaling(seed=seed)
+            rows += bench_ekf3d_step(seed=seed)
             rows += bench_ekf_large_log(seed=seed)
         if "fastslam" in what:
             rows += bench_fastslam_scaling(seed=seed)

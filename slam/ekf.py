@@ -14,6 +14,16 @@ The state is ``[x, y, yaw, l1x, l1y, ..., lKx, lKy]`` with covariance ``P`` ((3 
 filterpy's ``ExtendedKalmanFilter`` is not used for the filter itself: its update is a dense
 O(n^3) Joseph product over the whole state and its state cannot grow. It serves as the
 reference that the tests and the benchmark compare this update with.
+
+**3-D mode** (the log's steps carry landmark elevations, SensorLog format 2): the state is
+``[x, y, z, yaw, l1x, l1y, l1z, ...]`` ((4 + 3K) square), with the models of
+:mod:`slam.models3d`: the IMU's roll and pitch (the mean of the step's two readings) are
+known inputs of the height's motion, whose process variance per step is
+``(z_std_per_m d)^2`` plus the IMU's share (:func:`slam.ekf3d.height_process_var`); each
+range-bearing-elevation update touches seven columns, the same sparse Joseph product with
+rank 9: O(K^2). Unknown association gates on the 3-D innovation (:mod:`slam.ekf3d`). The
+planar mode (no elevations: format-1 logs, the PythonRobotics-like scenarios) computes
+exactly what it did before the 3-D mode existed.
 """
 
 from __future__ import annotations
@@ -21,7 +31,7 @@ from __future__ import annotations
 import numpy as np
 from scipy.linalg import blas
 
-from locmap.errors import InputError
+from locmap.errors import ConfigError, InputError
 from locmap.geometry import wrap_angle
 from locmap.localization import LogStep, PoseEstimate, register
 from locmap.sensorlog import SensorNoise, as_noise
@@ -37,12 +47,27 @@ from slam.association import (
     jcbb,
     nearest_neighbor,
 )
+from slam.ekf3d import (
+    distinct_new3,
+    gate_3dof,
+    height_process_var,
+    innovations3,
+    joint_nis3,
+    step_elevations,
+)
 from slam.models import (
     check_step,
     inverse_observation,
     measurement_cov,
     motion_model,
     observation_model,
+)
+from slam.models3d import (
+    DEFAULT_Z_STD_PER_M,
+    inverse_observation3,
+    measurement_cov3,
+    motion_model3,
+    observation_model3,
 )
 
 __all__ = ["EKFSlam"]
@@ -69,13 +94,19 @@ def _blas_limit():
 
 
 class EKFSlam:
-    """Planar EKF-SLAM with range-bearing landmarks: O(K) prediction, O(K^2) update.
+    """EKF-SLAM with range-bearing(-elevation) landmarks: O(K) prediction, O(K^2) update.
+
+    Planar (``x, y, yaw``, landmarks ``x, y``) on logs without landmark elevations; 3-D
+    (``x, y, z, yaw``, landmarks ``x, y, z``, roll and pitch from the IMU) when the steps
+    carry them. The mode is fixed by the first step after :meth:`reset` (or by its
+    ``three_d`` argument).
 
     Parameters
     ----------
     noise : SensorNoise or dict, optional
-        Odometry noise (per-step std model) and landmark range / bearing noise; the log's own
-        when built with ``make_localizer("ekf-slam", log=log)``.
+        Odometry noise (per-step std model), landmark range / bearing (3-D: and elevation)
+        noise, IMU attitude noise (3-D); the log's own when built with
+        ``make_localizer("ekf-slam", log=log)``.
     association : {"auto", "known", "nn", "jcbb"}
         ``known``: the observation ids; ``nn``: nearest neighbour under the Mahalanobis
         ``gate``; ``jcbb``: joint compatibility branch and bound; ``auto``: known when every
@@ -88,6 +119,14 @@ class EKFSlam:
         every landmark (chi-square 1 - 1e-6 quantile = 27.6); in between it is discarded.
     jcbb_prob : float
         Confidence of JCBB's joint gate.
+    z_std_per_m : float
+        3-D mode: height process noise, metres of standard deviation per metre driven
+        (what the odometry-along-attitude height model misses).
+
+    Notes
+    -----
+    ``gate`` and ``new_threshold`` are chi-square quantiles for 2 dof (range, bearing); the
+    3-D mode gates its 3-dof innovations at the quantiles of the same probabilities.
     """
 
     name = "ekf-slam"
@@ -100,19 +139,42 @@ class EKFSlam:
         gate: float = DEFAULT_GATE,
         new_threshold: float = DEFAULT_NEW_THRESHOLD,
         jcbb_prob: float = 0.95,
+        z_std_per_m: float = DEFAULT_Z_STD_PER_M,
     ) -> None:
         self.noise = as_noise(noise)
         self._R = measurement_cov(self.noise)
+        self._R3 = measurement_cov3(self.noise)
         self.association, self.gate, self.new_threshold = check_association(
             association, gate, new_threshold
         )
         self.jcbb_prob = check_probability("jcbb_prob", jcbb_prob)
+        try:
+            z_std = float(z_std_per_m)
+        except (TypeError, ValueError):
+            z_std = float("nan")
+        if not (np.isfinite(z_std) and z_std >= 0):
+            raise ConfigError(f"z_std_per_m: must be a finite number >= 0, got {z_std_per_m!r}")
+        self.z_std_per_m = z_std
         self.reset(PoseEstimate(0.0, 0.0, 0.0, np.zeros((3, 3))))
 
     # -- protocol -------------------------------------------------------------------------
 
-    def reset(self, initial: PoseEstimate, *, seed: int | None = None) -> None:
-        """Start at ``initial`` with an empty map (the filter draws no random numbers)."""
+    def reset(
+        self, initial: PoseEstimate, *, seed: int | None = None, three_d: bool | None = None
+    ) -> None:
+        """Start at ``initial`` with an empty map (the filter draws no random numbers).
+
+        Parameters
+        ----------
+        initial : PoseEstimate
+            In 3-D mode its ``z`` and ``z_var`` start the height (0 and 0 when it has none:
+            the map's height datum is then the start).
+        seed : int, optional
+            Unused.
+        three_d : bool, optional
+            Fix the mode now; None (default): the first step decides (3-D when it carries
+            landmark elevations).
+        """
         self._x = initial.se2.astype(float)
         # Fortran order: the in-place BLAS update needs it, and P's columns are what an
         # update reads
@@ -120,14 +182,66 @@ class EKFSlam:
         self._ids: list[int] = []
         self._slot: dict[int, int] = {}
         self._first = True
+        self._z0 = (0.0, 0.0) if initial.z is None else (initial.z, initial.z_var)
+        self._rp = None  # the previous step's IMU roll, pitch (3-D mode)
+        self._3d: bool | None = None
+        self._dp, self._dl = 3, 2  # pose and landmark dimensions of the state
+        if three_d:
+            self._to_3d()
+        elif three_d is not None:
+            self._3d = False
+
+    def _to_3d(self) -> None:
+        """Turn the (landmark-free) planar state into the 3-D one, ``x, y, z, yaw``."""
+        if self.noise.landmark_elevation_rad <= 0:
+            raise ConfigError(
+                "noise: landmark_elevation_rad must be > 0 for 3-D SLAM "
+                f"(got {self.noise.landmark_elevation_rad})"
+            )
+        x, P = self._x, self._P
+        idx = np.array([0, 1, 3])
+        x4 = np.array([x[0], x[1], self._z0[0], x[2]])
+        P4 = np.zeros((4, 4), order="F")
+        P4[np.ix_(idx, idx)] = P
+        P4[2, 2] = self._z0[1]
+        self._x, self._P = x4, P4
+        self._3d, self._dp, self._dl = True, 4, 3
+
+    @property
+    def three_d(self) -> bool | None:
+        """True in 3-D mode, False planar, None before the first step decided."""
+        return self._3d
 
     def step(self, step: LogStep) -> PoseEstimate:
         """Predict with the step's odometry, then update with its landmark observations."""
         rng, brg, ids = check_step(step, self.name)
-        if not self._first:
-            self.predict(step.odom)
+        has_elev = step.landmark_elevation_rad is not None
+        if self._3d is None:
+            if has_elev:
+                self._to_3d()
+            else:
+                self._3d = False
+        elif has_elev and not self._3d:
+            raise InputError(
+                f"{self.name}: step {step.index}: landmark elevations in a planar run (the "
+                "filter's mode is fixed by its first step after reset)"
+            )
+        if self._3d:
+            rp = np.asarray(step.imu, dtype=float)[:2]
+            if not np.all(np.isfinite(rp)):
+                raise InputError(
+                    f"{self.name}: step {step.index}: IMU roll and pitch must be finite, got {rp}"
+                )
+            if not self._first:
+                prev = rp if self._rp is None else self._rp
+                self.predict(step.odom, 0.5 * (prev + rp))
+            self._rp = rp
+            z = np.column_stack([rng, brg, step_elevations(step, self.name)])
+        else:
+            if not self._first:
+                self.predict(step.odom)
+            z = np.column_stack([rng, brg])
         self._first = False
-        z = np.column_stack([rng, brg])
         if z.shape[0]:
             mode = self.association
             if mode == "auto":
@@ -142,6 +256,8 @@ class EKFSlam:
                 self._update_known(z, ids)
             else:
                 self._update_unknown(z, mode)
+        if self._3d:
+            return PoseEstimate.from_xyz_yaw(self._x[:4], self.pose_cov())
         return PoseEstimate.from_se2(self._x[:3], self.pose_cov())
 
     def finalize(self):
@@ -153,29 +269,34 @@ class EKFSlam:
     @property
     def n_landmarks(self) -> int:
         """Landmarks in the state."""
-        return (self._x.size - 3) // 2
+        return (self._x.size - self._dp) // self._dl
 
     @property
     def mean(self) -> np.ndarray:
-        """Copy of the state mean ``(3 + 2K,)``."""
+        """Copy of the state mean ``(3 + 2K,)`` (3-D mode: ``(4 + 3K,)``)."""
         return self._x.copy()
 
     @property
     def cov(self) -> np.ndarray:
-        """Copy of the state covariance ``(3 + 2K, 3 + 2K)``."""
+        """Copy of the state covariance ``(3 + 2K, 3 + 2K)`` (3-D: ``(4 + 3K, 4 + 3K)``)."""
         return np.array(self._P, order="C")
 
     def pose_cov(self) -> np.ndarray:
-        """Covariance (3, 3) of the robot pose, exactly symmetric."""
-        Prr = self._P[:3, :3]
+        """Covariance of the robot pose, exactly symmetric: (3, 3), in 3-D mode (4, 4)."""
+        d = self._dp
+        Prr = self._P[:d, :d]
         return 0.5 * (Prr + Prr.T)
 
     def landmark_map(self) -> tuple[np.ndarray, np.ndarray]:
-        """Landmark positions ``(K, 2)`` and their ids ``(K,)`` (-1 where not known)."""
-        return self._x[3:].reshape(-1, 2).copy(), np.array(self._ids, dtype=np.int64)
+        """Landmark positions ``(K, 2)`` (3-D: ``(K, 3)``) and ids ``(K,)`` (-1: not known)."""
+        lms = self._x[self._dp :].reshape(-1, self._dl).copy()
+        return lms, np.array(self._ids, dtype=np.int64)
 
-    def set_state(self, mean, cov, ids=None) -> None:
+    def set_state(self, mean, cov, ids=None, *, three_d: bool = False) -> None:
         """Replace the state (for tests and benchmarks): mean ``(3 + 2K,)``, cov square.
+
+        ``three_d=True``: a 3-D state, mean ``(4 + 3K,)`` (the next step's attitude input
+        is then its own IMU reading).
 
         Raises
         ------
@@ -184,11 +305,13 @@ class EKFSlam:
         """
         mean = np.array(mean, dtype=float).reshape(-1)
         cov = np.asfortranarray(cov, dtype=float).copy(order="F")
-        if (mean.size - 3) % 2 or mean.size < 3 or cov.shape != (mean.size, mean.size):
+        dp, dl = (4, 3) if three_d else (3, 2)
+        if (mean.size - dp) % dl or mean.size < dp or cov.shape != (mean.size, mean.size):
             raise InputError(
-                f"set_state: mean {mean.shape} and cov {cov.shape} do not form a SLAM state"
+                f"set_state: mean {mean.shape} and cov {cov.shape} do not form a "
+                f"{'3-D' if three_d else 'planar'} SLAM state"
             )
-        k = (mean.size - 3) // 2
+        k = (mean.size - dp) // dl
         ids = list(range(k)) if ids is None else [int(i) for i in ids]
         if len(ids) != k:
             raise InputError(f"set_state: {len(ids)} ids for {k} landmarks")
@@ -196,12 +319,23 @@ class EKFSlam:
         self._ids = ids
         self._slot = {i: j for j, i in enumerate(ids) if i >= 0}
         self._first = False
+        if not (three_d and self._3d):
+            self._rp = None
+        self._3d, self._dp, self._dl = bool(three_d), dp, dl
 
     # -- the filter -------------------------------------------------------------------------
 
-    def predict(self, u) -> None:
-        """Propagate the pose by odometry ``u = (dx, dy, dyaw)`` (thesis Eq. 4.6); O(K)."""
+    def predict(self, u, roll_pitch=None) -> None:
+        """Propagate the pose by odometry ``u = (dx, dy, dyaw)`` (thesis Eq. 4.6); O(K).
+
+        In 3-D mode ``roll_pitch (2,)`` is the IMU's attitude over the step (required).
+        """
         u = np.asarray(u, dtype=float)
+        if self._3d:
+            if roll_pitch is None:
+                raise InputError(f"{self.name}: predict in 3-D mode needs roll_pitch")
+            self._predict3(u, np.asarray(roll_pitch, dtype=float))
+            return
         new, F, G = motion_model(self._x[:3], u)
         P = self._P
         Prr = F @ P[:3, :3] @ F.T + G @ self.noise.odom_cov(u) @ G.T
@@ -212,8 +346,22 @@ class EKFSlam:
             P[3:, :3] = Prl.T
         self._x[:3] = new
 
+    def _predict3(self, u: np.ndarray, roll_pitch: np.ndarray) -> None:
+        new, F, G = motion_model3(self._x[:4], u, roll_pitch)
+        P = self._P
+        Prr = F @ P[:4, :4] @ F.T + G @ self.noise.odom_cov(u) @ G.T
+        Prr[2, 2] += height_process_var(u, self.noise, self.z_std_per_m)
+        P[:4, :4] = 0.5 * (Prr + Prr.T)
+        if self._x.size > 4:
+            Prl = F @ P[:4, 4:]
+            P[:4, 4:] = Prl
+            P[4:, :4] = Prl.T
+        self._x[:4] = new
+
     def update(self, j: int, z) -> float:
         """Update with observation ``z = (range, bearing)`` of landmark slot ``j``; O(K^2).
+
+        In 3-D mode ``z = (range, bearing, elevation)``.
 
         Returns
         -------
@@ -221,18 +369,25 @@ class EKFSlam:
             The normalised innovation squared of the observation.
         """
         x, P = self._x, self._P
-        a = 3 + 2 * j
-        idx = np.array([0, 1, 2, a, a + 1])
-        zhat, Hx, Hl = observation_model(x[:3], x[a : a + 2])
-        H = np.hstack([Hx, Hl])  # (2, 5): the only non-zero columns of the full H
+        if self._3d:
+            a = 4 + 3 * j
+            idx = np.array([0, 1, 2, 3, a, a + 1, a + 2])
+            zhat, Hx, Hl = observation_model3(x[:4], x[a : a + 3])
+            R, yaw = self._R3, 3
+        else:
+            a = 3 + 2 * j
+            idx = np.array([0, 1, 2, a, a + 1])
+            zhat, Hx, Hl = observation_model(x[:3], x[a : a + 2])
+            R, yaw = self._R, 2
+        H = np.hstack([Hx, Hl])  # (2, 5) / (3, 7): the only non-zero columns of the full H
         M = P[:, idx] @ H.T  # (n, 2) = P H^T
-        S = H @ M[idx] + self._R
+        S = H @ M[idx] + R
         S = 0.5 * (S + S.T)
         nu = np.asarray(z, dtype=float) - zhat
         nu[1] = wrap_angle(nu[1])
         K = np.linalg.solve(S, M.T).T  # (n, 2) = M S^-1
         x += K @ nu
-        x[2] = wrap_angle(x[2])
+        x[yaw] = wrap_angle(x[yaw])
         W = K @ np.linalg.cholesky(S)
         # Joseph form with the sparse H: P - K M^T - M K^T + K S K^T, as P += A B^T in place
         A = np.column_stack([-K, -M, W])
@@ -245,24 +400,33 @@ class EKFSlam:
         return float(nu @ np.linalg.solve(S, nu))
 
     def add_landmarks(self, z, ids) -> None:
-        """Append landmarks initialised from ``z (k, 2)``, with their full cross-covariance."""
-        z = np.asarray(z, dtype=float).reshape(-1, 2)
+        """Append landmarks initialised from ``z (k, 2)``, with their full cross-covariance.
+
+        In 3-D mode ``z (k, 3)`` (range, bearing, elevation), by :func:`inverse_observation3`.
+        """
+        dp, dl = self._dp, self._dl
+        z = np.asarray(z, dtype=float).reshape(-1, dl)
         k = z.shape[0]
         if k == 0:
             return
         x, P = self._x, self._P
         n = x.size
-        lm, Gx, Gz = inverse_observation(x[:3], z)
-        Gx = Gx.reshape(2 * k, 3)
-        Pn = np.zeros((n + 2 * k, n + 2 * k), order="F")
+        if self._3d:
+            lm, Gx, Gz = inverse_observation3(x[:4], z)
+            R = self._R3
+        else:
+            lm, Gx, Gz = inverse_observation(x[:3], z)
+            R = self._R
+        Gx = Gx.reshape(dl * k, dp)
+        Pn = np.zeros((n + dl * k, n + dl * k), order="F")
         Pn[:n, :n] = P
-        cross = Gx @ P[:3, :]  # (2k, n): every new landmark depends on the same pose
+        cross = Gx @ P[:dp, :]  # (dl k, n): every new landmark depends on the same pose
         Pn[n:, :n] = cross
         Pn[:n, n:] = cross.T
-        Pll = Gx @ P[:3, :3] @ Gx.T
+        Pll = Gx @ P[:dp, :dp] @ Gx.T
         for b in range(k):
-            s = slice(2 * b, 2 * b + 2)
-            Pll[s, s] += Gz[b] @ self._R @ Gz[b].T
+            s = slice(dl * b, dl * b + dl)
+            Pll[s, s] += Gz[b] @ R @ Gz[b].T
         Pn[n:, n:] = 0.5 * (Pll + Pll.T)
         self._x = np.concatenate([x, lm.reshape(-1)])
         self._P = Pn
@@ -291,6 +455,9 @@ class EKFSlam:
             self.update(self._slot[int(ids[i])], z[i])
 
     def _update_unknown(self, z: np.ndarray, mode: str) -> None:
+        if self._3d:
+            self._update_unknown3(z, mode)
+            return
         if self.n_landmarks == 0:
             assign = np.full(z.shape[0], NEW, dtype=np.int64)
         else:
@@ -311,6 +478,31 @@ class EKFSlam:
         if new.size > 1:
             new = new[distinct_new(self._x[:3], z[new], self._R, self.new_threshold)]
         # observations assigned DISCARD are dropped: too far to match, too close to be new
+        self.add_landmarks(z[new], np.full(new.size, -1))
+
+    def _update_unknown3(self, z: np.ndarray, mode: str) -> None:
+        """:meth:`_update_unknown` on the 3-D innovations, gates at 3 dof."""
+        gate, new_threshold = gate_3dof(self.gate), gate_3dof(self.new_threshold)
+        if self.n_landmarks == 0:
+            assign = np.full(z.shape[0], NEW, dtype=np.int64)
+        else:
+            nu, _, d2 = innovations3(self._x, self._P, z, self._R3)
+            if mode == "jcbb":
+                assign = jcbb(
+                    d2,
+                    joint_nis3(self._x, self._P, self._R3, nu),
+                    gate=gate,
+                    new_threshold=new_threshold,
+                    prob=self.jcbb_prob,
+                    dof=3,
+                )
+            else:
+                assign = nearest_neighbor(d2, gate=gate, new_threshold=new_threshold)
+        for i in np.flatnonzero(assign >= 0):
+            self.update(int(assign[i]), z[i])
+        new = np.flatnonzero(assign == NEW)
+        if new.size > 1:
+            new = new[distinct_new3(self._x[:4], z[new], self._R3, new_threshold)]
         self.add_landmarks(z[new], np.full(new.size, -1))
 
 

@@ -51,17 +51,16 @@ def landmark_errors(est_xy, true_xy, *, match_radius_m: float = 1.0, n_true=None
 
     Parameters
     ----------
-    est_xy : (K, 2) array_like
-        Estimated landmark positions.
-    true_xy : (L, 2) array_like
+    est_xy : (K, 2) or (K, 3) array_like
+        Estimated landmark positions (a 3-D map is scored on x, y).
+    true_xy : (L, 2) or (L, 3) array_like
         True positions (only the landmarks that were observed, for a fair ``n_true``).
     match_radius_m : float
         Pairs farther apart than this do not count as a match.
     n_true : int, optional
         Number of true landmarks that could be mapped; ``L`` by default.
     """
-    est = np.asarray(est_xy, dtype=float).reshape(-1, 2)
-    tru = np.asarray(true_xy, dtype=float).reshape(-1, 2)
+    est, tru = _planar_points(est_xy), _planar_points(true_xy)
     if not (np.all(np.isfinite(est)) and np.all(np.isfinite(tru))):
         raise InputError("landmark_errors: positions must be finite")
     err = np.zeros(0)
@@ -82,6 +81,14 @@ def landmark_errors(est_xy, true_xy, *, match_radius_m: float = 1.0, n_true=None
         rmse_m=float(np.sqrt(np.mean(err**2))) if n_match else float("nan"),
         max_m=float(err.max()) if n_match else float("nan"),
     )
+
+
+def _planar_points(points) -> np.ndarray:
+    """``(K, 2)`` x, y of ``(K, 2)`` or ``(K, 3)`` points (a flat pair list is K pairs)."""
+    p = np.asarray(points, dtype=float)
+    if p.ndim == 2 and p.shape[1] == 3:
+        return p[:, :2]
+    return p.reshape(-1, 2)
 
 
 def observed_landmarks(log: SensorLog, reference: SensorLog | None = None) -> np.ndarray:
@@ -115,6 +122,11 @@ def score_run(
     positive definite covariance; of ``filtered_se2 (N, 3)`` when given: a smoother's
     per-step estimates, to which its per-step covariances belong), and with a map
     ``lm_rmse_m``, ``lm_matched``, ``lm_spurious``, ``lm_estimated``, ``lm_true``.
+
+    With ``filtered_se2`` also ``ate_causal_m`` and ``ate_se2_causal_m``: the ATE of the
+    per-step estimates, each made from the steps up to its own (the same as ``ate_m`` for a
+    filter; for a smoother what it knew at each step, against ``ate_m`` of its smoothed
+    trajectory).
     """
     truth = log.truth_trajectory()
     out = {
@@ -122,6 +134,15 @@ def score_run(
         "ate_se2_m": ate(traj, truth, align="se2").rmse,
         "rpe_m": rpe(traj, truth, delta=1).translation.rmse,
     }
+    if filtered_se2 is not None:
+        causal = Trajectory.from_se2(
+            log.t,
+            np.asarray(filtered_se2, dtype=float),
+            roll_rad=log.imu_rpy[:, 0],
+            pitch_rad=log.imu_rpy[:, 1],
+        )
+        out["ate_causal_m"] = ate(causal, truth).rmse
+        out["ate_se2_causal_m"] = ate(causal, truth, align="se2").rmse
     # steps with a (numerically) singular covariance have no NEES: the first step of a run
     # anchored at the truth, or a particle filter whose particles all coincide
     eig = np.linalg.eigvalsh(covs)

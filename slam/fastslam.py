@@ -1,4 +1,4 @@
-"""FastSLAM 1.0 and 2.0: a particle filter over poses, a 2x2 EKF per landmark per particle.
+"""FastSLAM 1.0 and 2.0: a particle filter over poses, a small EKF per landmark per particle.
 
 Thesis Eqs. 4.10-4.12 (Montemerlo et al. 2002, 2003). Each particle holds a pose and its own
 map; given the pose the landmarks are independent, so each is a small EKF.
@@ -13,9 +13,27 @@ map; given the pose the landmarks are independent, so each is a small EKF.
   Kalman form), and the pose is drawn from it. The weight is the predictive likelihood
   ``N(z; h(mu_x, l), H_x Sigma_x H_x^T + H_l Sigma_l H_l^T + R)``.
 
-Everything is vectorised over particles: maps are arrays ``(M, K, 2)`` and ``(M, K, 2, 2)``.
+Everything is vectorised over particles: maps are arrays ``(M, K, d)`` and ``(M, K, d, d)``.
 Resampling (systematic, when the effective sample size falls below a threshold) indexes
 those arrays, which copies them: particle maps are independent after resampling.
+
+Two modes (:mod:`slam.fastslam3d`), set by the first step: planar (pose ``x, y, yaw``,
+landmarks ``x, y``, range-bearing; format-1 logs, the benchmark scenarios), and with height
+when the steps carry elevation (pose ``x, y, z, yaw`` with roll and pitch from the IMU,
+landmarks ``x, y, z`` with 3x3 EKFs, range-bearing-elevation, the 2.0 proposal in 4-D); the
+estimate then carries ``z`` and ``z_var``.
+
+The covariance of the estimate is the weighted covariance of the particles, and it is *not*
+the pose's uncertainty (``covariance_is_uncertainty = False``). Resampling leaves few
+distinct particles, and their paths coalesce: tens of steps back all particles descend from
+a handful of ancestors, a few hundred back from one. The particle spread holds only the
+motion noise since that common ancestor, while the error against the truth holds the map's
+error, which all particles share (Bailey, Nieto and Nebot 2006, "Consistency of the
+FastSLAM algorithm"). Measured on the terrain loop (20 Monte-Carlo runs of 503 steps, 4-DoF,
+95 % bounds of the mean 2.9-5.3): consistent over the first 20 steps (NEES 4.4-5.2), then
+mean NEES 80-300 at 100 particles, about 36 at 400 (1.0 and 2.0 alike) and 9.5 for 2.0 at
+1600 (5 runs, 28 ms per step): more particles and the 2.0 proposal narrow the gap, but not
+at a price worth paying.
 """
 
 from __future__ import annotations
@@ -26,6 +44,16 @@ from locmap.errors import ConfigError, InputError
 from locmap.geometry import wrap_angle
 from locmap.localization import LogStep, PoseEstimate, register
 from locmap.sensorlog import SensorNoise, as_noise
+from slam._particles import (
+    effective_sample_size,
+    hsh,
+    mm,
+    psd_sqrt,
+    stacked_proposal,
+    sym,
+    systematic_resample,
+)
+from slam._particles import wrap as _wrap
 from slam.association import (
     DEFAULT_GATE,
     DEFAULT_NEW_THRESHOLD,
@@ -33,100 +61,14 @@ from slam.association import (
     check_association,
     check_probability,
     jcbb,
-    mahalanobis_sq,
     nearest_neighbor,
 )
-from slam.models import (
-    check_step,
-    inverse_observation,
-    measurement_cov,
-    motion_model,
-    observation_model,
-)
+from slam.ekf3d import step_elevations
+from slam.fastslam3d import HeightMode, PlanarMode, weighted_pose_stats
+from slam.models import check_step
+from slam.models3d import DEFAULT_Z_STD_PER_M
 
 __all__ = ["FastSLAM1", "FastSLAM2", "effective_sample_size", "systematic_resample"]
-
-_LOG_2PI = float(np.log(2.0 * np.pi))
-
-
-def systematic_resample(weights, rng: np.random.Generator) -> np.ndarray:
-    """Indices ``(M,)`` drawn by systematic resampling of normalised ``weights (M,)``.
-
-    filterpy's ``systematic_resample`` draws from numpy's global RNG, which breaks
-    "same seed, same result" across a program; this is the same few lines with an explicit
-    Generator.
-    """
-    w = np.asarray(weights, dtype=float)
-    total = w.sum()
-    if w.ndim != 1 or w.size == 0 or not np.isfinite(total) or total <= 0 or np.any(w < 0):
-        raise InputError("systematic_resample: weights must be a non-empty, non-negative vector")
-    m = w.size
-    cum = np.cumsum(w / total)
-    cum[-1] = 1.0  # round-off must not leave the last position past the end
-    positions = (rng.random() + np.arange(m)) / m
-    return np.searchsorted(cum, positions, side="right").astype(np.int64)
-
-
-def effective_sample_size(weights) -> float:
-    """``1 / sum(w_i^2)`` of normalised weights: M for uniform weights, 1 for a degenerate set."""
-    w = np.asarray(weights, dtype=float)
-    w = w / w.sum()
-    return float(1.0 / np.sum(w * w))
-
-
-def _inv2(S: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Inverses and determinants of symmetric (..., 2, 2) matrices in closed form."""
-    a, b, d = S[..., 0, 0], S[..., 0, 1], S[..., 1, 1]
-    det = a * d - b * b
-    inv = np.empty_like(S)
-    inv[..., 0, 0] = d / det
-    inv[..., 1, 1] = a / det
-    inv[..., 0, 1] = -b / det
-    inv[..., 1, 0] = -b / det
-    return inv, det
-
-
-def _wrap(a: np.ndarray) -> np.ndarray:
-    """Angles to [-pi, pi): one np.mod, for the hot loops.
-
-    geometry.wrap_angle also folds the rounding case that lands exactly on +pi; an
-    innovation there is gated out anyway.
-    """
-    return np.mod(a + np.pi, 2.0 * np.pi) - np.pi
-
-
-def _hsh(H: np.ndarray, S: np.ndarray) -> np.ndarray:
-    """``H S H^T`` for stacks of small matrices, (..., 2, n) and (..., n, n), exactly symmetric.
-
-    Written out element by element: numpy's stacked matmul is slow for 2x2 and 3x3 blocks.
-    """
-    n = H.shape[-1]
-    HS = [[sum(H[..., a, t] * S[..., t, c] for t in range(n)) for c in range(n)] for a in (0, 1)]
-    out = np.empty((*H.shape[:-2], 2, 2))
-    for a in (0, 1):
-        for b in range(a, 2):
-            out[..., a, b] = sum(HS[a][c] * H[..., b, c] for c in range(n))
-    out[..., 1, 0] = out[..., 0, 1]
-    return out
-
-
-def _mm2(A: np.ndarray, B: np.ndarray) -> np.ndarray:
-    """Products of stacks of 2x2 matrices, element by element (faster than stacked matmul)."""
-    out = np.empty(np.broadcast_shapes(A.shape, B.shape))
-    for a in (0, 1):
-        for b in (0, 1):
-            out[..., a, b] = A[..., a, 0] * B[..., 0, b] + A[..., a, 1] * B[..., 1, b]
-    return out
-
-
-def _sym(A: np.ndarray) -> np.ndarray:
-    return 0.5 * (A + np.swapaxes(A, -1, -2))
-
-
-def _psd_sqrt(P: np.ndarray) -> np.ndarray:
-    """A square root ``L L^T = P`` of symmetric PSD matrices (..., n, n) (zero allowed)."""
-    w, V = np.linalg.eigh(_sym(P))
-    return V * np.sqrt(np.clip(w, 0.0, None))[..., None, :]
 
 
 class _FastSLAM:
@@ -134,6 +76,9 @@ class _FastSLAM:
 
     name = "fastslam"
     uses_truth = False
+    #: The weighted particle covariance is not the pose's uncertainty (see the module notes):
+    #: consumers must not weigh by it (the grid backend's variance layer).
+    covariance_is_uncertainty = False
     _version = 1
 
     def __init__(
@@ -145,9 +90,9 @@ class _FastSLAM:
         new_threshold: float = DEFAULT_NEW_THRESHOLD,
         resample_threshold: float = 0.5,
         jcbb_prob: float = 0.95,
+        z_std_per_m: float = DEFAULT_Z_STD_PER_M,
     ) -> None:
         self.noise = as_noise(noise)
-        self._R = measurement_cov(self.noise)
         if isinstance(n_particles, bool) or not isinstance(n_particles, (int, np.integer)):
             raise ConfigError(f"n_particles: expected an integer, got {n_particles!r}")
         if n_particles < 1:
@@ -167,37 +112,90 @@ class _FastSLAM:
                 f"resample_threshold: a fraction in [0, 1], got {resample_threshold!r}"
             )
         self.jcbb_prob = check_probability("jcbb_prob", jcbb_prob)
-        # likelihood of "this is a new landmark": the density at the new-landmark threshold of
-        # an innovation whose covariance is that of a freshly initialised landmark (2 R)
-        self._log_p_new = float(
-            -0.5 * self.new_threshold - _LOG_2PI - 0.5 * np.log(np.linalg.det(2.0 * self._R))
-        )
+        try:
+            self.z_std_per_m = float(z_std_per_m)
+        except (TypeError, ValueError):
+            raise ConfigError(f"z_std_per_m: expected a number, got {z_std_per_m!r}") from None
+        if not (np.isfinite(self.z_std_per_m) and self.z_std_per_m >= 0):
+            raise ConfigError(f"z_std_per_m: must be finite and >= 0, got {z_std_per_m!r}")
+        self._planar = PlanarMode(self.noise, self.gate, self.new_threshold)
+        self._height: HeightMode | None = None  # built on the first step with elevation
         self.n_resamples = 0
         self.reset(PoseEstimate(0.0, 0.0, 0.0, np.zeros((3, 3))))
 
     # -- protocol -------------------------------------------------------------------------
 
     def reset(self, initial: PoseEstimate, *, seed: int | None = None) -> None:
-        """Start all particles at ``initial`` (drawn from its covariance) with empty maps."""
+        """Start all particles at ``initial`` (drawn from its covariance) with empty maps.
+
+        The mode is set by the first step: planar, or with height when it carries elevation
+        (the particles' heights are then drawn from ``initial.z, initial.z_var``, or 0).
+        """
         m = self.n_particles
         self._rng = np.random.default_rng(seed)
-        L = _psd_sqrt(initial.cov)
+        L = psd_sqrt(initial.cov)
         self._poses = initial.se2 + self._rng.standard_normal((m, 3)) @ L.T
         self._poses[:, 2] = wrap_angle(self._poses[:, 2])
+        self._z0 = (0.0, 0.0) if initial.z is None else (initial.z, initial.z_var)
+        self._mode = self._planar
+        self._alloc_maps()
         self._logw = np.zeros(m)
-        cap = 16
-        self._mu = np.zeros((m, cap, 2))
-        self._cov = np.zeros((m, cap, 2, 2))
-        self._lid = np.full((m, cap), -1, dtype=np.int64)
-        self._n = np.zeros(m, dtype=np.int64)
         self._slot: dict[int, int] = {}  # known association: the same slots in every particle
         self._first = True
+        self._rp = self._rp_prev = np.zeros(2)
         self.n_resamples = 0
 
+    @property
+    def has_height(self) -> bool:
+        """Whether the filter runs with height (its first step carried elevation)."""
+        return self._mode is not self._planar
+
+    @property
+    def _R(self) -> np.ndarray:
+        """The measurement covariance of the current mode ``(dim_z, dim_z)``."""
+        return self._mode.R
+
+    def _alloc_maps(self, cap: int = 16) -> None:
+        m, d = self.n_particles, self._mode.dim_z
+        self._mu = np.zeros((m, cap, d))
+        self._cov = np.zeros((m, cap, d, d))
+        self._lid = np.full((m, cap), -1, dtype=np.int64)
+        self._n = np.zeros(m, dtype=np.int64)
+
+    def _enter_height(self) -> None:
+        """Switch to the height mode (first step with elevation): poses ``(M, 4)``, 3-D maps."""
+        if self._height is None:
+            self._height = HeightMode(self.noise, self.gate, self.new_threshold, self.z_std_per_m)
+        self._mode = self._height
+        self._poses = HeightMode.lift(self._poses, *self._z0, self._rng)
+        self._alloc_maps()
+
+    def _height_inputs(self, step: LogStep) -> tuple[np.ndarray, np.ndarray]:
+        """Validated elevations ``(K,)`` of the observations kept, and the IMU's roll, pitch."""
+        if not self._first and not self.has_height:
+            raise InputError(
+                f"{self.name}: step {step.index}: landmark_elevation_rad is given but the "
+                "filter is planar (the first step carried no elevation)"
+            )
+        elev = step_elevations(step, self.name)
+        rp = np.asarray(step.imu, dtype=float).reshape(-1)[:2]
+        if rp.shape != (2,) or not np.all(np.isfinite(rp)):
+            raise InputError(
+                f"{self.name}: step {step.index}: the IMU's roll and pitch must be finite, got {rp}"
+            )
+        return elev, rp
+
     def step(self, step: LogStep) -> PoseEstimate:
-        """Sample the poses, update the maps and weights, resample when the ESS is low."""
+        """Sample the poses, update the maps and weights, resample when the ESS is low.
+
+        A step with ``landmark_elevation_rad`` is a 3-D step; the first step sets the mode.
+        """
         rng, brg, ids = check_step(step, self.name)
         z = np.column_stack([rng, brg])
+        height = step.landmark_elevation_rad is not None or (not self._first and self.has_height)
+        if height:  # step_elevations refuses a missing elevation in the height mode
+            elev, rp = self._height_inputs(step)
+            z = np.column_stack([z, elev])
         mode = self.association
         if mode == "auto":
             mode = "known" if np.all(ids >= 0) else "nn"
@@ -207,6 +205,12 @@ class _FastSLAM:
                 f"{self.name}: step {step.index}: landmark_id[{k}] = -1 but "
                 "association='known' needs ids (use 'nn' or 'jcbb')"
             )
+        if height:
+            if self._first:
+                self._enter_height()
+            # the attitude over the step: the mean of the readings at its two ends
+            self._rp = rp if self._first else 0.5 * (self._rp_prev + rp)
+            self._rp_prev = rp
         u = None if self._first else np.asarray(step.odom, dtype=float)
         self._first = False
         self._step(u, z, ids, mode)
@@ -223,7 +227,7 @@ class _FastSLAM:
 
     @property
     def poses(self) -> np.ndarray:
-        """Copy of the particle poses ``(M, 3)``."""
+        """Copy of the particle poses ``(M, 3)``, ``(M, 4)`` = ``x, y, z, yaw`` with height."""
         return self._poses.copy()
 
     @property
@@ -234,12 +238,15 @@ class _FastSLAM:
         return w / w.sum()
 
     def particle_map(self, p: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Copies of particle ``p``'s landmark means ``(K, 2)``, covariances and ids ``(K,)``."""
+        """Copies of particle ``p``'s landmark means ``(K, d)``, covariances and ids ``(K,)``."""
         k = int(self._n[p])
         return self._mu[p, :k].copy(), self._cov[p, :k].copy(), self._lid[p, :k].copy()
 
     def landmark_map(self) -> tuple[np.ndarray, np.ndarray]:
-        """The map of the most likely particle: positions ``(K, 2)`` and ids ``(K,)``."""
+        """The map of the most likely particle: positions ``(K, d)`` and ids ``(K,)``.
+
+        ``d`` = 2, or 3 (``x, y, z``) with height.
+        """
         mu, _, ids = self.particle_map(int(np.argmax(self._logw)))
         return mu, ids
 
@@ -258,14 +265,10 @@ class _FastSLAM:
         self.n_resamples += 1
 
     def _estimate(self) -> PoseEstimate:
-        w = self.weights
-        p = self._poses
-        yaw = np.arctan2(w @ np.sin(p[:, 2]), w @ np.cos(p[:, 2]))
-        mean = np.array([w @ p[:, 0], w @ p[:, 1], yaw])
-        d = p - mean
-        d[:, 2] = wrap_angle(d[:, 2])
-        cov = (d * w[:, None]).T @ d
-        return PoseEstimate.from_se2(mean, _sym(cov))
+        mean, cov = weighted_pose_stats(self._poses, self.weights, self._mode.yaw)
+        if self.has_height:
+            return PoseEstimate.from_xyz_yaw(mean, cov)
+        return PoseEstimate.from_se2(mean, cov)
 
     # -- maps -----------------------------------------------------------------------------
 
@@ -274,15 +277,15 @@ class _FastSLAM:
         if need <= cap:
             return
         new = max(need, 2 * cap)
-        m = self.n_particles
-        mu = np.zeros((m, new, 2))
-        cov = np.zeros((m, new, 2, 2))
+        m, d = self.n_particles, self._mode.dim_z
+        mu = np.zeros((m, new, d))
+        cov = np.zeros((m, new, d, d))
         lid = np.full((m, new), -1, dtype=np.int64)
         mu[:, :cap], cov[:, :cap], lid[:, :cap] = self._mu, self._cov, self._lid
         self._mu, self._cov, self._lid = mu, cov, lid
 
     def _add(self, p: np.ndarray, z: np.ndarray, ids: np.ndarray) -> None:
-        """New landmarks from the observations ``z (q, 2)`` in particles ``p (q,)``.
+        """New landmarks from the observations ``z (q, dim_z)`` in particles ``p (q,)``.
 
         A particle may appear several times (several new landmarks in one step).
         """
@@ -295,26 +298,27 @@ class _FastSLAM:
         rank = np.arange(p.size) - np.repeat(start, np.diff(np.r_[start, p.size]))
         slots = self._n[p] + rank
         self._grow(int(slots.max()) + 1)
-        lm, _, Gz = inverse_observation(self._poses[p], z)
+        lm, _, Gz = self._mode.place(self._poses[p], z)
         self._mu[p, slots] = lm
-        self._cov[p, slots] = _sym(Gz @ self._R @ np.swapaxes(Gz, -1, -2))
+        self._cov[p, slots] = sym(Gz @ self._R @ np.swapaxes(Gz, -1, -2))
         self._lid[p, slots] = ids
         np.add.at(self._n, p, 1)
 
     def _ekf_update(self, p: np.ndarray, j: np.ndarray, z: np.ndarray) -> np.ndarray:
-        """2x2 EKF updates of landmarks ``j`` of particles ``p``; their log-likelihoods."""
+        """EKF updates of landmarks ``j`` of particles ``p`` (d x d); their log-likelihoods."""
+        g = self._mode
         mu, S = self._mu[p, j], self._cov[p, j]
-        zhat, _, Hl = observation_model(self._poses[p], mu)
-        Q = _hsh(Hl, S) + self._R
-        Qinv, det = _inv2(Q)
+        zhat, _, Hl = g.observe(self._poses[p], mu)
+        Q = hsh(Hl, S) + g.R
+        Qinv, det = g.inv(Q)
         nu = z - zhat
         nu[:, 1] = _wrap(nu[:, 1])
-        K = _mm2(_mm2(S, np.swapaxes(Hl, -1, -2)), Qinv)
+        K = mm(mm(S, np.swapaxes(Hl, -1, -2)), Qinv)
         self._mu[p, j] = mu + np.einsum("qij,qj->qi", K, nu)
-        IKH = np.eye(2) - _mm2(K, Hl)
-        self._cov[p, j] = _hsh(IKH, S) + _hsh(K, np.broadcast_to(self._R, S.shape))  # Joseph
-        quad = mahalanobis_sq(nu, Q)
-        return -0.5 * quad - _LOG_2PI - 0.5 * np.log(det)
+        IKH = np.eye(g.dim_z) - mm(K, Hl)
+        self._cov[p, j] = hsh(IKH, S) + hsh(K, np.broadcast_to(g.R, S.shape))  # Joseph
+        quad = g.maha(nu, Q)
+        return -0.5 * quad - g.log_norm - 0.5 * np.log(det)
 
     def _update_known_maps(self, z: np.ndarray, ids: np.ndarray, weigh: bool) -> None:
         """Update / initialise landmarks of known identity in every particle."""
@@ -358,32 +362,35 @@ class _FastSLAM:
 
         Returns
         -------
-        nu : (M, m, K, 2) ndarray or None
+        nu : (M, m, K, dim_z) ndarray or None
             Innovations (zero where screened out), only with ``full_nu``.
-        C : (M, K, 2, 2) ndarray
+        C : (M, K, dim_z, dim_z) ndarray
             Innovation covariances (the pose term of ``Sx`` included).
-        Hx : (M, K, 2, 3) ndarray
+        Hx : (M, K, dim_z, dim_x) ndarray
         d2 : (M, m, K) ndarray
         """
+        g = self._mode
         k = int(self._n.max())
         mu, S = self._mu[:, :k], self._cov[:, :k]
         with np.errstate(divide="ignore", invalid="ignore"):  # empty slots: masked below
-            zhat, Hx, Hl = observation_model(self._poses[:, None, :], mu)
-        C = _hsh(Hl, S) + self._R
+            zhat, Hx, Hl = g.observe(self._poses[:, None, :], mu)
+        C = hsh(Hl, S) + g.R
         if Sx is not None:
-            C = C + _hsh(Hx, np.broadcast_to(Sx[:, None], (*Hx.shape[:2], 3, 3)))
+            C = C + hsh(Hx, np.broadcast_to(Sx[:, None], (*Hx.shape[:2], g.dim_x, g.dim_x)))
         valid = np.arange(k)[None, :] < self._n[:, None]
         dr = z[None, :, None, 0] - zhat[:, None, :, 0]
-        keep = (dr * dr <= self.new_threshold * C[:, None, :, 0, 0]) & valid[:, None, :]
+        keep = (dr * dr <= g.new_threshold * C[:, None, :, 0, 0]) & valid[:, None, :]
         p, i, j = np.nonzero(keep)
-        nu_k = np.empty((p.size, 2))
+        nu_k = np.empty((p.size, g.dim_z))
         nu_k[:, 0] = dr[p, i, j]
         nu_k[:, 1] = _wrap(z[i, 1] - zhat[p, j, 1])
+        if g.dim_z == 3:
+            nu_k[:, 2] = z[i, 2] - zhat[p, j, 2]
         d2 = np.full(keep.shape, np.inf)
-        d2[p, i, j] = mahalanobis_sq(nu_k, C[p, j])
+        d2[p, i, j] = g.maha(nu_k, C[p, j])
         nu = None
         if full_nu:
-            nu = np.zeros((*keep.shape, 2))
+            nu = np.zeros((*keep.shape, g.dim_z))
             nu[p, i, j] = nu_k
         return nu, C, Hx, d2
 
@@ -392,37 +399,40 @@ class _FastSLAM:
         m_obs = z.shape[0]
         if int(self._n.max()) == 0:
             return np.full((self.n_particles, m_obs), NEW, dtype=np.int64)
+        g = self._mode
         nu, C, Hx, d2 = self._map_distances(z, Sx, full_nu=mode == "jcbb")
         if mode == "nn":
-            return nearest_neighbor(d2, gate=self.gate, new_threshold=self.new_threshold)
+            return nearest_neighbor(d2, gate=g.gate, new_threshold=g.new_threshold)
         out = np.empty((self.n_particles, m_obs), dtype=np.int64)
         for p in range(self.n_particles):
             out[p] = jcbb(
                 d2[p],
                 self._joint_nis(nu[p], C[p], Hx[p], None if Sx is None else Sx[p]),
-                gate=self.gate,
-                new_threshold=self.new_threshold,
+                gate=g.gate,
+                new_threshold=g.new_threshold,
                 prob=self.jcbb_prob,
+                dof=g.dim_z,
             )
         return out
 
     @staticmethod
     def _joint_nis(nu, C, Hx, Sx):
         """Joint NIS of pairings of one particle: independent given the pose, coupled by Sx."""
+        dz, dx = Hx.shape[-2:]
 
         def joint_nis(obs: np.ndarray, lms: np.ndarray) -> float:
             n = obs.size
-            S = np.zeros((2 * n, 2 * n))
-            v = np.empty(2 * n)
+            S = np.zeros((dz * n, dz * n))
+            v = np.empty(dz * n)
             for r, (i, j) in enumerate(zip(obs.tolist(), lms.tolist())):
-                S[2 * r : 2 * r + 2, 2 * r : 2 * r + 2] = C[j]
-                v[2 * r : 2 * r + 2] = nu[i, j]
+                S[dz * r : dz * r + dz, dz * r : dz * r + dz] = C[j]
+                v[dz * r : dz * r + dz] = nu[i, j]
             if Sx is not None:
-                Hs = Hx[lms].reshape(2 * n, 3)
+                Hs = Hx[lms].reshape(dz * n, dx)
                 # C already holds each block's own pose term; add the cross terms only
                 full = Hs @ Sx @ Hs.T
                 for r in range(n):
-                    full[2 * r : 2 * r + 2, 2 * r : 2 * r + 2] = 0.0
+                    full[dz * r : dz * r + dz, dz * r : dz * r + dz] = 0.0
                 S = S + full
             return float(v @ np.linalg.solve(S, v))
 
@@ -442,12 +452,10 @@ class _FastSLAM:
         pn, inew = np.nonzero(assign == NEW)
         if pn.size:
             self._add(pn, z[inew], np.full(pn.size, -1))
-            np.add.at(self._logw, pn, self._log_p_new)
+            np.add.at(self._logw, pn, self._mode.log_p_new)
 
     def _sample_motion(self, u: np.ndarray) -> None:
-        std = self.noise.odom_std(u)
-        noisy = u + std * self._rng.standard_normal((self.n_particles, 3))
-        self._poses = motion_model(self._poses, noisy)[0]
+        self._poses = self._mode.sample(self._poses, u, self._rp, self._rng)
 
     def _step(self, u, z, ids, mode) -> None:  # pragma: no cover - abstract
         raise NotImplementedError
@@ -467,11 +475,20 @@ class FastSLAM1(_FastSLAM):
         (Montemerlo's per-particle data association); ``auto``: known when ids are given.
     gate, new_threshold : float
         Mahalanobis gate of a match (5.99) and the distance past which an unmatched
-        observation starts a landmark (27.6); in between it is discarded.
+        observation starts a landmark (27.6); in between it is discarded. Quantiles for
+        2 dof; with height they become the 3-dof quantiles of the same probability.
     resample_threshold : float
         Resample when the effective sample size falls below this fraction of M.
     jcbb_prob : float
         Confidence of JCBB's joint gate.
+    z_std_per_m : float
+        Height process noise (m per metre driven) of the height mode: what the odometry
+        along the IMU attitude misses (:func:`slam.ekf3d.height_process_var`).
+
+    Notes
+    -----
+    ``covariance_is_uncertainty`` is False: the estimate's ``cov`` and ``z_var`` are the
+    particles' spread, far below the actual error (module notes).
     """
 
     name = "fastslam1"
@@ -500,12 +517,11 @@ class FastSLAM2(_FastSLAM):
     _version = 2
 
     def _step(self, u, z, ids, mode) -> None:
-        m = self.n_particles
+        m, dx = self.n_particles, self._mode.dim_x
         if u is not None:
-            mu_x, _, G = motion_model(self._poses, u)
-            Sx = G @ self.noise.odom_cov(u) @ np.swapaxes(G, -1, -2)
+            mu_x, Sx = self._mode.predict(self._poses, u, self._rp)
         else:
-            mu_x, Sx = self._poses.copy(), np.zeros((m, 3, 3))
+            mu_x, Sx = self._poses.copy(), np.zeros((m, dx, dx))
         self._poses = mu_x  # association and the proposal linearise at the prediction
         if z.shape[0] == 0:
             self._draw(mu_x, Sx)
@@ -528,80 +544,48 @@ class FastSLAM2(_FastSLAM):
             self._update_unknown_maps(z, unknown, weigh_matches=False)
 
     def _proposal(self, mu_x, Sx, z, assign, information: bool | None = None):
-        """Refine ``N(mu_x (M, 3), Sx (M, 3, 3))`` by the matched observations; weigh particles.
+        """Refine ``N(mu_x (M, D), Sx (M, D, D))`` by the matched observations; weigh particles.
 
         All matched observations of the step enter at once, stacked and linearised at the
         motion prediction: ``L = H Sx H^T + Q_b`` with ``Q_b = blockdiag(H_l Sigma_l H_l^T + R)``
         is the joint predictive covariance of the stacked innovation, ``log N(nu; 0, L)`` the
         particle's weight, and the proposal is the Kalman update of ``N(mu_x, Sx)``.
 
-        Two equal forms: the information form (``information=True``, used whenever ``Sx`` is
-        invertible, i.e. every odometry std is > 0) works on 3x3 and 2x2 blocks only,
-        ``Sigma = (Sx^-1 + H^T Q_b^-1 H)^-1`` with Woodbury and the determinant lemma for the
-        weight; the covariance form (a standstill under a noise model without floors makes
-        ``Sx`` singular) solves with the stacked ``L`` and keeps ``Sx`` in Joseph form.
-        Unmatched observations get ``H = 0``, an identity block and a zero innovation, which
-        leaves both untouched.
+        Two equal forms (:func:`slam._particles.stacked_proposal`): the information form
+        (``information=True``, used whenever ``Sx`` is invertible, i.e. every odometry std is
+        > 0) and the covariance form (a standstill under a noise model without floors makes
+        ``Sx`` singular). Unmatched observations get ``H = 0``, an identity block and a zero
+        innovation, which leaves both untouched.
         """
-        m, n_obs = assign.shape
+        g = self._mode
+        m = assign.shape[0]
         matched = assign >= 0
         if not matched.any():
             return mu_x, Sx
         j = np.where(matched, assign, 0)
         p = np.arange(m)[:, None]
         with np.errstate(divide="ignore", invalid="ignore"):  # unmatched: overwritten below
-            zhat, Hx, Hl = observation_model(mu_x[:, None, :], self._mu[p, j])
-            Qj = _hsh(Hl, self._cov[p, j]) + self._R
+            zhat, Hx, Hl = g.observe(mu_x[:, None, :], self._mu[p, j])
+            Qj = hsh(Hl, self._cov[p, j]) + g.R
         nu = z[None] - zhat
         nu[..., 1] = wrap_angle(nu[..., 1])
         off = ~matched
         Hx[off] = 0.0
-        Qj[off] = np.eye(2)
+        Qj[off] = np.eye(g.dim_z)
         nu[off] = 0.0
-        if information is None:
-            information = bool(np.all(np.linalg.det(Sx) > 1e-300))
-        if information:
-            Qinv, det_q = _inv2(Qj)  # (M, m, 2, 2)
-            QiH = Qinv @ Hx  # (M, m, 2, 3)
-            A = np.einsum("pmai,pmaj->pij", Hx, QiH)  # H^T Q_b^-1 H
-            b = np.einsum("pmai,pma->pi", QiH, nu)  # H^T Q_b^-1 nu
-            Sx_inv = np.linalg.inv(Sx)
-            post = _sym(np.linalg.inv(Sx_inv + A))
-            quad = np.einsum("pma,pmab,pmb->p", nu, Qinv, nu) - np.einsum(
-                "pi,pij,pj->p", b, post, b
-            )
-            logdet = (
-                np.log(det_q).sum(axis=1) + np.linalg.slogdet(Sx)[1] - np.linalg.slogdet(post)[1]
-            )
-            mu_x = mu_x + np.einsum("pij,pj->pi", post, b)
-        else:
-            H = Hx.reshape(m, 2 * n_obs, 3)
-            HT = np.swapaxes(H, -1, -2)
-            Qb = np.zeros((m, 2 * n_obs, 2 * n_obs))
-            d = np.arange(n_obs)
-            Qb.reshape(m, n_obs, 2, n_obs, 2)[:, d, :, d, :] = np.swapaxes(Qj, 0, 1)
-            L = _sym(H @ Sx @ HT + Qb)
-            C = np.linalg.cholesky(L)
-            v = nu.reshape(m, 2 * n_obs)
-            y = np.linalg.solve(C, v[..., None])[..., 0]
-            quad = np.einsum("pi,pi->p", y, y)
-            logdet = 2.0 * np.log(np.diagonal(C, axis1=-2, axis2=-1)).sum(axis=-1)
-            Kx = np.swapaxes(np.linalg.solve(L, H @ Sx), -1, -2)  # Sx H^T L^-1
-            mu_x = mu_x + np.einsum("pij,pj->pi", Kx, v)
-            IKH = np.eye(3) - Kx @ H
-            post = _sym(IKH @ Sx @ np.swapaxes(IKH, -1, -2) + Kx @ Qb @ np.swapaxes(Kx, -1, -2))
-        self._logw += -0.5 * quad - 0.5 * logdet - _LOG_2PI * matched.sum(axis=1)
-        mu_x[:, 2] = wrap_angle(mu_x[:, 2])
+        mu_x, post, quad, logdet = stacked_proposal(mu_x, Sx, nu, Hx, Qj, g.inv, information)
+        self._logw += -0.5 * quad - 0.5 * logdet - g.log_norm * matched.sum(axis=1)
+        mu_x[:, g.yaw] = wrap_angle(mu_x[:, g.yaw])
         return mu_x, post
 
     def _draw(self, mu_x: np.ndarray, Sx: np.ndarray) -> None:
-        eps = self._rng.standard_normal((self.n_particles, 3))
+        eps = self._rng.standard_normal((self.n_particles, self._mode.dim_x))
         try:
             root = np.linalg.cholesky(Sx)
         except np.linalg.LinAlgError:  # singular (no motion noise at all): any PSD root
-            root = _psd_sqrt(Sx)
+            root = psd_sqrt(Sx)
         poses = mu_x + np.einsum("pij,pj->pi", root, eps)
-        poses[:, 2] = wrap_angle(poses[:, 2])
+        poses[:, self._mode.yaw] = wrap_angle(poses[:, self._mode.yaw])
         self._poses = poses
 
 

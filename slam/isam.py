@@ -10,6 +10,28 @@ its marginal covariance; ``finalize`` the smoothed trajectory.
 GTSAM's Pose2 covariances live in the body frame (its retraction perturbs the pose on the
 right); they are rotated into the world ``x, y, yaw`` frame that the rest of locmap uses.
 gtsam is imported on first use (it takes about half a second).
+
+**3-D mode** (the log's steps carry landmark elevations, SensorLog format 2): Pose3 states,
+Point3 landmarks, odometry + IMU ``BetweenFactorPose3``, an attitude factor per pose from the
+IMU's roll and pitch and ``BearingRangeFactor3D`` observations (:mod:`slam.isam3d`). ``step``
+then returns the full pose (``T_world_base``) with ``z``, ``z_var`` and the ``x, y, yaw``
+marginal; ``finalize`` the smoothed full 3-D trajectory. The mode is set by the first step;
+planar mode (no elevations) is the Pose2 graph above, unchanged.
+
+Cost per step. Three parts grow with the graph (measured with gtsam 4.3.0): (1)
+``calculateEstimate`` first brings the whole solution ``delta`` up to date (wildfire
+back-substitution): on a 17k-step 3-D loop log 15 ms of a 25 ms step at the end.
+``root_marginal`` reads ``X(k)``'s estimate and covariance from its marginal factor in the
+root clique instead (constant cost, the same numbers to ~1e-14; on by default in 3-D mode).
+(2) gtsam 4.3.0's ``ISAM2::update`` walks the whole Bayes tree after every update (it counts
+its nonzeros for ``ISAM2Result::treeNnz``; upstream made that opt-in after 4.3.0), whatever
+the settings, and its relinearisation checks (every ``relinearize_skip`` updates) bring the
+deferred ``delta`` up to date. (3) A re-eliminated landmark's factors are all scanned, so a
+landmark seen m times costs O(m) each time it is seen again. So in 3-D mode steps without
+observations do not update iSAM2 at all (``fold_blind_steps``): a coverage log with
+landmarks at 5 Hz of 20 Hz steps updates it on a fifth of its steps. Marginalising old
+poses (gtsam's fixed-lag smoother) would bound (2) and (3) but fills in the landmarks it
+keeps: 10-15 ms per step on a 60-landmark loop, so it is not used.
 """
 
 from __future__ import annotations
@@ -33,7 +55,9 @@ from slam.association import (
     jcbb,
     nearest_neighbor,
 )
+from slam.isam3d import Pose3Steps, root_marginal
 from slam.models import check_step, inverse_observation, measurement_cov, motion_model
+from slam.models3d import DEFAULT_Z_STD_PER_M
 
 __all__ = ["ISAM2Slam", "body_to_world_cov"]
 
@@ -64,8 +88,10 @@ def body_to_world_cov(yaw: float, cov_body) -> np.ndarray:
     return 0.5 * (P + P.T)
 
 
-class ISAM2Slam:
-    """GTSAM iSAM2 smoother over Pose2 odometry and bearing-range landmark factors.
+class ISAM2Slam(Pose3Steps):
+    """GTSAM iSAM2 smoother over odometry and bearing-range(-elevation) landmark factors.
+
+    Pose2 / Point2 on planar logs; Pose3 / Point3 on logs whose steps carry elevations.
 
     Parameters
     ----------
@@ -91,6 +117,25 @@ class ISAM2Slam:
         ``finalize`` polishes iSAM2's estimate with a batch Levenberg-Marquardt solve of the
         whole graph, so that the smoothed trajectory is the optimum and not iSAM2's
         partially relinearised approximation of it (once per run; a few ms per 1000 steps).
+    z_std_per_m : float
+        3-D mode: height process noise of the odometry factor, in m per metre driven (std
+        of one step ``z_std_per_m * hypot(dx, dy)``), for what odometry along the IMU
+        attitude misses.
+    root_marginal : bool or None
+        Take each step's estimate and covariance of ``X(k)`` from its marginal factor in the
+        Bayes tree's root clique (:func:`slam.isam3d.root_marginal`, constant cost) instead
+        of ``calculateEstimate`` + ``marginalCovariance`` (whose back-substitution of the
+        whole ``delta`` grows with the graph: 20-40 % of a step on 6-7k-step logs). The same
+        numbers to ~1e-14 per step; the smoothed trajectory moves by < 1e-6 m. None: on in 3-D
+        mode, off in planar mode, whose numbers stay those of the Pose2 smoother bit for bit.
+    fold_blind_steps : bool
+        3-D mode: a step without landmark observations does not update iSAM2; its odometry
+        joins the next observing step's between factor (composed, with the composed noise)
+        and its estimate is the last one composed with the odometry since, with that
+        marginal propagated (what iSAM2 would give, to first order). On a coverage log
+        whose landmarks come at 5 Hz of 20 Hz steps this hands iSAM2 a fifth of the poses.
+        ``finalize`` still solves the graph of every pose and factor (``final_batch``;
+        without it the folded poses are composed from their keyframe's smoothed pose).
     """
 
     name = "isam2"
@@ -107,7 +152,16 @@ class ISAM2Slam:
         relinearize_threshold: float = 0.1,
         relinearize_skip: int = 10,
         final_batch: bool = True,
+        z_std_per_m: float = DEFAULT_Z_STD_PER_M,
+        root_marginal: bool | None = None,
+        fold_blind_steps: bool = True,
     ) -> None:
+        if root_marginal is not None and not isinstance(root_marginal, bool):
+            raise ConfigError(f"root_marginal: expected true, false or None, got {root_marginal!r}")
+        self.root_marginal = root_marginal
+        if not isinstance(fold_blind_steps, bool):
+            raise ConfigError(f"fold_blind_steps: expected true or false, got {fold_blind_steps!r}")
+        self.fold_blind_steps = fold_blind_steps
         self.noise = as_noise(noise)
         self._R = measurement_cov(self.noise)
         self.association, self.gate, self.new_threshold = check_association(
@@ -124,6 +178,12 @@ class ISAM2Slam:
         if not isinstance(final_batch, bool):
             raise ConfigError(f"final_batch: expected true or false, got {final_batch!r}")
         self.final_batch = final_batch
+        try:
+            self.z_std_per_m = float(z_std_per_m)
+        except (TypeError, ValueError):
+            raise ConfigError(f"z_std_per_m: expected a number >= 0, got {z_std_per_m!r}") from None
+        if not (np.isfinite(self.z_std_per_m) and self.z_std_per_m >= 0):
+            raise ConfigError(f"z_std_per_m: must be a finite number >= 0, got {z_std_per_m!r}")
         self._isam = None
         self.reset(PoseEstimate(0.0, 0.0, 0.0, np.zeros((3, 3))))
 
@@ -147,13 +207,33 @@ class ISAM2Slam:
         self._ids: list[int] = []
         self._slot: dict[int, int] = {}
         self._t: list[float] = []
+        self._causal: list[np.ndarray] = []  # per step: x, y, yaw (planar) or T_world_base
         self._rp: list[tuple[float, float]] = []
         self._r_noise = gtsam.noiseModel.Diagonal.Sigmas(
             np.array([self.noise.landmark_bearing_rad, self.noise.landmark_range_m])
         )
+        self._mode: str | None = None  # "planar" or "3d", set by the first step
+        self._cov4 = None
+
+    @property
+    def height_mode(self) -> bool:
+        """Whether the smoother runs in 3-D (its first step carried elevations)."""
+        return self._mode == "3d"
 
     def step(self, step: LogStep) -> PoseEstimate:
         """Add the step's odometry and landmark factors, update iSAM2, return ``X(k)``."""
+        elev = step.landmark_elevation_rad is not None
+        if self._mode is None:
+            self._mode = "3d" if elev else "planar"
+            if elev:
+                self._enter_3d()
+        if self._mode == "3d":
+            return self._step3(step)
+        if elev:
+            raise InputError(
+                f"{self.name}: step {step.index}: landmark_elevation_rad is given but the "
+                "smoother is in planar mode (the log's first step carried no elevations)"
+            )
         g = self._g
         X, L = g.symbol_shorthand.X, g.symbol_shorthand.L
         rng, brg, ids = check_step(step, self.name)
@@ -180,7 +260,8 @@ class ISAM2Slam:
                 g.BetweenFactorPose2(X(k - 1), X(k), g.Pose2(*u), g.noiseModel.Diagonal.Sigmas(sig))
             )
             pred_cov = (F, G @ Q @ G.T)
-        values.insert(X(k), g.Pose2(*pred))
+        theta = g.Pose2(*pred)
+        values.insert(X(k), theta)
 
         if z.shape[0]:
             mode = self.association
@@ -224,18 +305,26 @@ class ISAM2Slam:
                 )
         self._isam.update(graph, values)
         self._final = None
-        est = self._isam.calculateEstimatePose2(X(k))
+        if self.root_marginal:  # planar default (None): as before issue 19, bit for bit
+            delta, cov_body = root_marginal(self._isam, X(k))
+            est = theta.retract(delta)
+        else:
+            est = self._isam.calculateEstimatePose2(X(k))
+            cov_body = self._isam.marginalCovariance(X(k))
         self._pose = np.array([est.x(), est.y(), est.theta()])
-        self._pose_cov = body_to_world_cov(est.theta(), self._isam.marginalCovariance(X(k)))
+        self._pose_cov = body_to_world_cov(est.theta(), cov_body)
         self._k = k
         self._t.append(float(step.t))
         self._rp.append((float(step.imu[0]), float(step.imu[1])))
+        self._causal.append(self._pose.copy())
         return PoseEstimate.from_se2(self._pose, self._pose_cov)
 
     def finalize(self) -> Trajectory | None:
         """The smoothed trajectory: every pose ``X(0..k)`` re-estimated with all factors."""
         if self._k < 0:
             return None
+        if self._mode == "3d":
+            return self._finalize3()
         g = self._g
         X = g.symbol_shorthand.X
         values = self._isam.calculateEstimate()
@@ -250,18 +339,38 @@ class ISAM2Slam:
             np.array(self._t), poses, z=0.0, roll_rad=rp[:, 0], pitch_rad=rp[:, 1]
         )
 
+    def causal_trajectory(self) -> Trajectory | None:
+        """The per-step (causal) estimates that ``step`` returned, beside ``finalize``'s.
+
+        Each is made from the steps up to its own. The full poses in 3-D mode; planar ones
+        with z = 0 and the IMU's roll and pitch, as :func:`~locmap.localization.run_localizer`
+        places a planar estimate. None before the first step.
+        """
+        if not self._causal:
+            return None
+        t = np.array(self._t)
+        if self._mode == "3d":
+            return Trajectory.from_matrices(t, np.array(self._causal))
+        rp = np.array(self._rp)
+        return Trajectory.from_se2(
+            t, np.array(self._causal), z=0.0, roll_rad=rp[:, 0], pitch_rad=rp[:, 1]
+        )
+
     # -- maps -----------------------------------------------------------------------------
 
     def landmark_map(self) -> tuple[np.ndarray, np.ndarray]:
-        """Landmark positions ``(K, 2)`` and their ids ``(K,)`` (-1 where not known).
+        """Landmark positions ``(K, 2)`` (``(K, 3)`` in 3-D mode) and their ids ``(K,)``.
 
-        After ``finalize``, the smoothed (polished) positions; before, iSAM2's current ones.
+        Ids are -1 where not known. After ``finalize``, the smoothed (polished) positions;
+        before, iSAM2's current ones.
         """
         L = self._g.symbol_shorthand.L
+        dim = 3 if self._mode == "3d" else 2
         if not self._ids:
-            return np.zeros((0, 2)), np.zeros(0, dtype=np.int64)
+            return np.zeros((0, dim)), np.zeros(0, dtype=np.int64)
         values = self._final if self._final is not None else self._isam.calculateEstimate()
-        pos = np.array([np.asarray(values.atPoint2(L(j))) for j in range(len(self._ids))])
+        at = values.atPoint3 if dim == 3 else values.atPoint2
+        pos = np.array([np.asarray(at(L(j))) for j in range(len(self._ids))])
         return pos, np.array(self._ids, dtype=np.int64)
 
     def _refresh_landmarks(self, slots: list[int]) -> None:

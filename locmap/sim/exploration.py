@@ -5,8 +5,8 @@ route with lanes spaced for the camera's ground swath, or waypoints from a CSV f
 follows it with pure pursuit (:mod:`locmap.sim.pursuit`) in one of two drive modes
 (:mod:`locmap.sim.drive`: ``physics`` in a pybullet world, or ``kinematic`` on the truth
 surface, much faster), and records truth, odometry and IMU at 20 Hz, landmark
-observations, RSSI at 2 Hz and depth keyframes every 0.5 m or 0.25 rad, in the DESIGN.md
-format.
+observations (range, bearing and elevation: a format-2 log), RSSI at 2 Hz and depth
+keyframes every 0.5 m or 0.25 rad, in the DESIGN.md format.
 
 The sensors are simulated from the recorded truth after the drive (vectorised), each from
 its own random stream of the run seed, so the trajectory of a mode does not depend on which
@@ -255,7 +255,9 @@ def simulate_sensors(
     n = xyz.shape[0]
     dt = 1.0 / cfg.rate_hz
     t = np.arange(n) * dt
-    streams = np.random.SeedSequence(seed).spawn(6)
+    # one stream per sensor; the landmark elevation (7th, format 2) was added after the
+    # others, so that it moves none of their draws (spawn(7)[:6] == spawn(6))
+    streams = np.random.SeedSequence(seed).spawn(7)
     rngs = [np.random.default_rng(s) for s in streams]
     on = sc.noise
     yaw = np.asarray(yaw_from_quat(quat), dtype=float).reshape(n)
@@ -266,7 +268,13 @@ def simulate_sensors(
     every = max(1, round(cfg.rate_hz / sc.landmarks.rate_hz))
     lm_steps = np.arange(0, n, every)
     landmarks = landmark_observations(
-        se2, terrain.landmarks, lm_steps, sc.landmarks, rngs[2] if on else None
+        se2,
+        terrain.landmarks,
+        lm_steps,
+        sc.landmarks,
+        rngs[2] if on else None,
+        base_z=xyz[:, 2],
+        elevation_rng=rngs[6] if on else None,
     )
 
     rssi = anchors = survey_xy = survey_rssi = None

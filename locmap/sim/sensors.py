@@ -5,8 +5,8 @@
   (Thrun et al. 2005, table 5.6) and an optional yaw-rate bias.
 - :func:`imu_readings`: roll and pitch (noisy, drift-free), body angular rates, and the yaw
   the IMU integrates from them (drifts).
-- :func:`landmark_observations`: range and bearing to landmarks within a range and field of
-  view, Gaussian noise, ids known or hidden (-1).
+- :func:`landmark_observations`: range, bearing and elevation (levelled base frame) to
+  landmarks within a range and field of view, Gaussian noise, ids known or hidden (-1).
 - :class:`SensorsConfig`: every sensor's settings, the depth camera's
   (:mod:`locmap.sim.depth_camera`) and the radio's (:mod:`locmap.sim.radio`) included;
   :func:`sensor_noise` is the log's summary of the noise they draw.
@@ -21,7 +21,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from locmap.errors import ConfigError
+from locmap.errors import ConfigError, InputError
 from locmap.geometry import rpy_from_quat, se2_relative, wrap_angle
 from locmap.sensorlog import LandmarkObservations, SensorNoise
 from locmap.sim.depth_camera import CameraConfig
@@ -85,7 +85,13 @@ class ImuConfig:
 
 @dataclass(frozen=True)
 class LandmarkConfig:
-    """The range-bearing landmark sensor."""
+    """The range-bearing-elevation landmark sensor.
+
+    It reads in the levelled base frame (the base frame turned back to the horizontal by
+    its roll and pitch): horizontal range, bearing from the heading, and elevation above
+    the horizontal plane through the base origin. Visibility is decided by the horizontal
+    range (``max_range_m``) and the bearing (``fov_deg``, centred on the heading).
+    """
 
     enabled: bool = True
     rate_hz: float = 10.0
@@ -95,13 +101,17 @@ class LandmarkConfig:
     range_std_m: float = 0.05
     bearing_std_rad: float = 0.01
     known_ids: bool = True
+    elevation_std_rad: float = 0.01
 
     def __post_init__(self) -> None:
         _positive(
             "landmarks", rate_hz=self.rate_hz, max_range_m=self.max_range_m, fov_deg=self.fov_deg
         )
         _non_negative(
-            "landmarks", range_std_m=self.range_std_m, bearing_std_rad=self.bearing_std_rad
+            "landmarks",
+            range_std_m=self.range_std_m,
+            bearing_std_rad=self.bearing_std_rad,
+            elevation_std_rad=self.elevation_std_rad,
         )
         if self.fov_deg > 360:
             raise ConfigError(f"landmarks.fov_deg: at most 360, got {self.fov_deg!r}")
@@ -148,6 +158,7 @@ def sensor_noise(cfg: SensorsConfig) -> SensorNoise:
         gyro_rad_s=cfg.imu.gyro_std_rad_s if imu_on else 0.0,
         landmark_range_m=cfg.landmarks.range_std_m if lm_on else 0.0,
         landmark_bearing_rad=cfg.landmarks.bearing_std_rad if lm_on else 0.0,
+        landmark_elevation_rad=cfg.landmarks.elevation_std_rad if lm_on else 0.0,
         rssi_db=cfg.radio.noise_db if radio_on else 0.0,
     )
 
@@ -259,37 +270,60 @@ def landmark_observations(
     steps: np.ndarray,
     cfg: LandmarkConfig,
     rng: np.random.Generator | None,
+    *,
+    base_z: np.ndarray | None = None,
+    elevation_rng: np.random.Generator | None = None,
 ) -> LandmarkObservations:
-    """Range-bearing observations of point landmarks at some steps of a trajectory.
+    """Range-bearing(-elevation) observations of point landmarks at some steps of a trajectory.
 
     Parameters
     ----------
     poses_se2 : (N, 3) array_like
-        True poses.
-    landmarks : (L, 2) array_like
-        Landmark positions; the row index is the id.
+        True poses ``x, y, yaw``.
+    landmarks : (L, 2) or (L, 3) array_like
+        Landmark positions; the row index is the id. With a z column (and ``base_z``) the
+        observations carry the elevation.
     steps : (S,) array_like of int
         Steps at which the sensor reads (sorted).
     cfg : LandmarkConfig
     rng : numpy.random.Generator or None
+        Range and bearing noise; None (or ``cfg.noise`` False): no noise at all.
+    base_z : (N,) array_like, optional
+        True z of the base origin at every step; needed with (L, 3) landmarks.
+    elevation_rng : numpy.random.Generator, optional
+        The elevation noise's own stream, so that the range and bearing draws from ``rng``
+        are those of a planar sensor, bit for bit. None: a child of ``rng``
+        (``rng.spawn(1)``, which draws nothing from ``rng``).
 
     Returns
     -------
     LandmarkObservations
-        Sorted by step, then by id; planar range and bearing (base frame).
+        Sorted by step, then by id. In the levelled base frame: horizontal range, bearing
+        from the heading, and (3-D landmarks) ``elevation = atan2(z_lm - z_base, range)``
+        from the true geometry, plus noise; ``elevation_rad`` is None for (L, 2) landmarks.
     """
     poses = np.asarray(poses_se2, dtype=float)
-    lm = np.asarray(landmarks, dtype=float).reshape(-1, 2)
+    lm = np.asarray(landmarks, dtype=float)
+    lm = lm.reshape(-1, lm.shape[-1] if lm.ndim == 2 else 2)
+    if lm.shape[1] not in (2, 3):
+        raise InputError(f"landmarks: expected shape (L, 2) or (L, 3), got {lm.shape}")
+    with_z = lm.shape[1] == 3
+    if with_z:
+        if base_z is None:
+            raise InputError("base_z: needed for (L, 3) landmarks (the elevation)")
+        zb = np.asarray(base_z, dtype=float).reshape(-1)
+        if zb.shape[0] != poses.shape[0]:
+            raise InputError(f"base_z: expected {poses.shape[0]} heights, got {zb.shape[0]}")
     steps = np.asarray(steps, dtype=np.int64)
     if not cfg.enabled or lm.shape[0] == 0 or steps.size == 0:
-        return LandmarkObservations()
+        return LandmarkObservations(elevation_rad=np.zeros(0) if with_z else None)
     half_fov = math.radians(cfg.fov_deg) / 2.0
-    out_s, out_r, out_b, out_i = [], [], [], []
+    out_s, out_r, out_b, out_i, out_e = [], [], [], [], []
     chunk = max(1, 2_000_000 // lm.shape[0])
     for k0 in range(0, steps.size, chunk):
         st = steps[k0 : k0 + chunk]
         p = poses[st]
-        d = lm[None, :, :] - p[:, None, :2]
+        d = lm[None, :, :2] - p[:, None, :2]
         r = np.hypot(d[..., 0], d[..., 1])
         b = wrap_angle(np.arctan2(d[..., 1], d[..., 0]) - p[:, None, 2])
         vis = (r <= cfg.max_range_m) & (np.abs(b) <= half_fov)
@@ -298,13 +332,20 @@ def landmark_observations(
         out_r.append(r[si, li])
         out_b.append(b[si, li])
         out_i.append(li)
+        if with_z:
+            # the levelled frame turns about z only: horizontal range and dz are the world's
+            out_e.append(np.arctan2(lm[li, 2] - zb[st[si]], r[si, li]))
     s = np.concatenate(out_s)
     r = np.concatenate(out_r)
     b = np.concatenate(out_b)
     ids = np.concatenate(out_i).astype(np.int64)
+    e = np.concatenate(out_e) if with_z else None
     if rng is not None and cfg.noise and s.size:
         r = np.abs(r + cfg.range_std_m * rng.standard_normal(s.size))
         b = wrap_angle(b + cfg.bearing_std_rad * rng.standard_normal(s.size))
+        if with_z:
+            erng = rng.spawn(1)[0] if elevation_rng is None else elevation_rng
+            e = e + cfg.elevation_std_rad * erng.standard_normal(s.size)
     if not cfg.known_ids:
         ids = np.full(s.size, -1, np.int64)
-    return LandmarkObservations(step=s, range_m=r, bearing_rad=b, id=ids)
+    return LandmarkObservations(step=s, range_m=r, bearing_rad=b, id=ids, elevation_rad=e)

@@ -55,7 +55,14 @@ from locmap.sim.relief import (
     world_rng,
 )
 
-__all__ = ["Terrain", "get_terrain"]
+__all__ = ["BEACON_MAST_HEIGHT_M", "Terrain", "get_terrain"]
+
+#: Height (m) of a beacon's target above the ground: 0.4 m above the rover's base origin
+#: (0.6 m, :attr:`~locmap.sim.rover.RoverParams.base_height_m`). Near the sensor's own
+#: height the elevation stays close to 0, where it tells the most about the base height
+#: (d elevation / dz = cos^2(elevation) / range), while the target stands clear of the
+#: decimetre bumps between it and the rover.
+BEACON_MAST_HEIGHT_M = 1.0
 
 _BLOCK_CELLS = 1 << 21  # cells per evaluation block: bounds the float64 temporaries to ~16 MB
 
@@ -82,9 +89,10 @@ class Terrain:
         Width and height.
     craters : Craters
     rocks : Rocks
-    landmarks : (L, 2) float64
-        What the landmark sensor sees: rock centres of at least the landmark size, or
-        beacons in a world without rocks. Row index = landmark id.
+    landmarks : (L, 3) float64
+        What the landmark sensor sees: rocks of at least the landmark size (x, y of the
+        centre, z of the top), or beacons in a world without rocks (z = the ground plus
+        :data:`BEACON_MAST_HEIGHT_M`). Row index = landmark id.
     landmark_kind : {"rocks", "beacons"}
     anchors : (A, 3) float64
         Radio anchor positions.
@@ -257,11 +265,16 @@ class Terrain:
 
     def _make_landmarks(self) -> tuple[np.ndarray, str]:
         if len(self.rocks):
-            keep = self.rocks.diameter >= self.spec.landmarks.min_rock_diameter_m
-            return np.column_stack([self.rocks.x[keep], self.rocks.y[keep]]), "rocks"
+            rk = self.rocks
+            keep = rk.diameter >= self.spec.landmarks.min_rock_diameter_m
+            # the rock's top: the point of it a range-bearing-elevation sensor resolves
+            top = rk.z_center[keep] + rk.semi_z[keep]
+            return np.column_stack([rk.x[keep], rk.y[keep], top]), "rocks"
         n = self.spec.landmarks.beacons or max(4, round(self.size_m[0] * self.size_m[1] / 400.0))
         rng = world_rng(self.spec.seed, _TAG_BEACONS)
-        return _jittered_grid(rng, n, self.origin_xy, self.size_m), "beacons"
+        xy = _jittered_grid(rng, n, self.origin_xy, self.size_m)
+        z = self.height(xy[:, 0], xy[:, 1]) + BEACON_MAST_HEIGHT_M
+        return np.column_stack([xy, z]), "beacons"
 
     def _make_anchors(self) -> np.ndarray:
         rs = self.spec.radio

@@ -215,6 +215,7 @@ TABLE_COLUMNS: tuple[str, ...] = (
     "kind",
     "fit",
     "ate_rmse_m",
+    "ate_3d_rmse_m",
     "ate_max_m",
     "yaw_rmse_rad",
     "rpe_5m_m",

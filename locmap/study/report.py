@@ -114,14 +114,23 @@ def mean_over_seeds(rows: Sequence[dict], keys: Sequence[str]) -> list[dict]:
     return out
 
 
-_LOC_KEYS = ("ate_rmse_m", "z_rmse_m", "map_rmse_m", "map_bias_m", "coverage", "strip_rmse_m")
+_LOC_KEYS = (
+    "ate_rmse_m",
+    "ate_3d_rmse_m",
+    "z_rmse_m",
+    "map_rmse_m",
+    "map_bias_m",
+    "coverage",
+    "strip_rmse_m",
+)
 _MODEL_KEYS = ("accuracy", "balanced_accuracy", "auc", "time_rmse_s")
 
 
 def summary_markdown(rows: Sequence[dict], config) -> str:
     """The study's summary: one line per (world, localizer), means over the seeds.
 
-    Columns: ATE, the height RMSE of the poses, map RMSE / bias (cm), coverage, the strip
+    Columns: ATE (planar), the 3-D ATE and the height RMSE of the poses the map was built
+    with, map RMSE / bias (cm), coverage, the strip
     RMSE against the true map's strips (each strip's mean offset removed), then accuracy /
     balanced accuracy / AUC / time RMSE of each CNN, and the best ordinary-fit baseline's
     accuracy and time RMSE (which one).
@@ -129,7 +138,8 @@ def summary_markdown(rows: Sequence[dict], config) -> str:
     keys = (*_LOC_KEYS, *_MODEL_KEYS)
     mean = mean_over_seeds(rows, keys)
     cnns = [m.name() for m in config.models]
-    head = ["world", "localizer", "ATE [m]", "z RMSE [m]", "map RMSE [cm]", "map bias [cm]"]
+    head = ["world", "localizer", "ATE [m]", "3-D ATE [m]", "z RMSE [m]"]
+    head += ["map RMSE [cm]", "map bias [cm]"]
     head += ["coverage", "strip RMSE [cm]"]
     for c in cnns:
         head += [f"{c} acc", f"{c} bal-acc", f"{c} AUC", f"{c} time RMSE [s]"]
@@ -160,6 +170,7 @@ def summary_markdown(rows: Sequence[dict], config) -> str:
             world,
             loc,
             pm(first, "ate_rmse_m"),
+            pm(first, "ate_3d_rmse_m"),
             pm(first, "z_rmse_m"),
             pm(first, "map_rmse_m", 100, 1),
             pm(first, "map_bias_m", 100, 1),

@@ -120,7 +120,8 @@ def _run_chain(chain: _Chain) -> dict:
         base.update(localizer=label, family=TRUE_MAP)
         base.update(
             ate_rmse_m=0.0, ate_max_m=0.0, yaw_rmse_rad=0.0, rpe_5m_m=0.0, map_rmse_m=0.0,
-            map_bias_m=0.0, map_p95_m=0.0, coverage=1.0, z_rmse_m=0.0, strip_rmse_m=0.0,
+            map_bias_m=0.0, map_p95_m=0.0, coverage=1.0, z_rmse_m=0.0, ate_3d_rmse_m=0.0,
+            strip_rmse_m=0.0,
             strip_offset_m=0.0, strip_coverage=1.0,
         )  # fmt: skip
         map_dir, map_file = truth_dir, "truth.npz"
@@ -138,7 +139,7 @@ def _run_chain(chain: _Chain) -> dict:
         trajectory = str(loc_dir / "trajectory.tum")
         for k in ("ate_rmse_m", "ate_max_m", "yaw_rmse_rad", "rpe_5m_m"):
             base[k] = loc[k]
-        for k in ("map_rmse_m", "map_bias_m", "map_p95_m", "coverage", "z_rmse_m"):
+        for k in ("map_rmse_m", "map_bias_m", "map_p95_m", "coverage", "z_rmse_m", "ate_3d_rmse_m"):
             base[k] = mp[k]
         timings.update(localize_s=loc["seconds"], map_s=mp["seconds"])
     if chain.spec is None:

@@ -135,6 +135,9 @@ def _stage_localize(cache: StageCache, explore_dir: Path, spec: LocalizerSpec, s
                 "rpe_5m_m": rpe_5m,
                 "seconds": seconds,
                 "ms_per_step": 1e3 * seconds / max(log.n_steps, 1),
+                # a particle filter's spread is not its error (FastSLAM's path degeneracy):
+                # the map's variance layer must not be weighted by it
+                "covariance_is_uncertainty": bool(getattr(loc, "covariance_is_uncertainty", True)),
             }
         )
 
@@ -153,6 +156,7 @@ def _stage_map(
 
     def compute(folder: Path):
         from locmap.heightmap import HeightMap
+        from locmap.metrics import ate
         from locmap.sensorlog import read_sensorlog
         from locmap.trajectory import read_tum
         from mapping.build import build_map
@@ -161,14 +165,18 @@ def _stage_map(
         log = read_sensorlog(explore_dir / "log.h5")
         traj = read_tum(loc_dir / "trajectory.tum")
         covs = np.load(loc_dir / "covariances.npy", allow_pickle=False)
+        if not cache.record(loc_dir)["result"].get("covariance_is_uncertainty", True):
+            covs = None  # the variance layer then carries the measurement noise only
         t0 = time.perf_counter()
         built = build_map(log, traj, res.map, covariances=covs, progress=False)
         seconds = time.perf_counter() - t0
         built.height_map.save(folder / "map.npz")
-        # the height of the poses the frames were placed with (planar localizers: lifted from
-        # odometry and the IMU), against the truth: what a planar ATE does not see
+        # the height of the poses the frames were placed with (planar localizers: lifted and
+        # registered to the map so far, mapping's terrain_height), against the truth
         z_true = np.interp(built.trajectory.t, log.t, log.truth_xyz[:, 2])
         z_rmse = float(np.sqrt(np.mean((built.trajectory.xyz[:, 2] - z_true) ** 2)))
+        # the 3-D ATE of the same poses (planar ATE + height): what the map is built with
+        ate_3d = ate(built.trajectory, log.truth_trajectory(), planar=False).translation.rmse
         truth = HeightMap.load(truth_dir / "truth.npz")
         err = map_error(built.height_map, truth, include_filled=False)
         var = built.height_map.layers.get("variance")
@@ -185,6 +193,7 @@ def _stage_map(
                 "coverage": err.coverage,
                 "map_sigma_m": sigma,
                 "z_rmse_m": z_rmse,
+                "ate_3d_rmse_m": ate_3d,
                 "seconds": seconds,
             }
         )

@@ -147,3 +147,52 @@ def test_bench_all_quick_prints_only_json_lines(bench_cwd):
     assert all(isinstance(r, dict) and r.get("bench") for r in rows)
     for name in BENCHMARKS.names():
         assert f"# {name}" in proc.stderr
+
+
+# -- the slam benchmark ------------------------------------------------------------------
+
+
+def test_slam_accuracy_scores_isam2_smoothed_and_causal():
+    from slam.bench import bench_accuracy
+
+    rows = bench_accuracy(
+        1,
+        associations=("known",),
+        localizers=("dead-reckoning", "isam2"),
+        scenarios=("pythonrobotics", "fastslam"),
+    )
+    assert [(r["scenario"], r["localizer"]) for r in rows] == [
+        ("pythonrobotics", "dead-reckoning"),
+        ("pythonrobotics", "isam2"),
+        ("fastslam", "dead-reckoning"),
+        ("fastslam", "isam2"),
+    ]
+    for r in rows:
+        json.loads(json_line(r))
+        assert r["smoothed"] == (r["localizer"] == "isam2")
+        assert r["ate_causal_m"] > 0 and r["ate_se2_causal_m"] > 0
+        if r["localizer"] == "dead-reckoning":  # a filter: one trajectory, one ATE
+            assert r["ate_causal_m"] == r["ate_m"]
+        else:  # the smoother is scored on both, and both beat dead reckoning
+            assert r["ate_causal_m"] != r["ate_m"]
+            assert r["ate_vs_dr"] > 2
+    assert {r["lm_true"] for r in rows} == {4.0, 8.0}
+
+
+def test_slam_accuracy_rejects_an_unknown_scenario():
+    from locmap.errors import ConfigError
+    from slam.bench import bench_accuracy
+
+    with pytest.raises(ConfigError, match="no-such-scenario"):
+        bench_accuracy(1, scenarios=("no-such-scenario",))
+
+
+def test_ekf3d_step_row_times_both_modes_on_the_same_steps():
+    from slam.bench import bench_ekf3d_step
+
+    (row,) = bench_ekf3d_step((20,), obs_per_step=5)
+    assert row["bench"] == "ekf3d_step" and row["landmarks"] == 20
+    assert row["three_d"] is True, "slam/ekf.py has no 3-D mode: the row has no timing"
+    assert row["state_dim"] == 4 + 3 * 20
+    assert row["step_ms"] > 0 and row["planar_step_ms"] > 0
+    assert row["update_ms"] > 0 and row["planar_update_ms"] > 0

@@ -1,4 +1,6 @@
+import json
 import time
+from dataclasses import asdict
 
 import h5py
 import numpy as np
@@ -180,4 +182,76 @@ def test_survey_round_trip_and_validation(tmp_path):
     np.testing.assert_array_equal(back.survey_rssi_dbm, log.survey_rssi_dbm)
     log.survey_rssi_dbm = log.survey_rssi_dbm[:, :2]
     with pytest.raises(InputError, match="survey_rssi_dbm"):
+        log.validate()
+
+
+def _write_format_1_by_hand(path, log: SensorLog) -> None:
+    """The layout locmap wrote before format 2: no elevation, (L, 2) world landmarks."""
+    old_noise = {
+        k: v
+        for k, v in asdict(log.noise).items()
+        if k not in ("landmark_elevation_rad", "odom_lateral_per_m")  # fields added in format 2
+    }
+    with h5py.File(path, "w") as h5:
+        meta = h5.create_group("meta")
+        meta.attrs["format_version"] = 1
+        meta.attrs["world_id"] = log.world_id
+        meta.attrs["seed"] = int(log.seed)
+        meta.attrs["has_seed"] = True
+        meta.attrs["config"] = json.dumps(log.config, sort_keys=True)
+        meta.attrs["noise"] = json.dumps(old_noise, sort_keys=True)
+        h5["truth/t"] = log.t
+        h5["truth/xyz"] = log.truth_xyz
+        h5["truth/quat_xyzw"] = log.truth_quat_xyzw
+        h5["odom/t"] = log.t
+        h5["odom/delta"] = log.odom_delta
+        h5["imu/rpy"] = log.imu_rpy
+        h5["imu/gyro"] = log.imu_gyro
+        h5["landmarks/step"] = log.landmarks.step
+        h5["landmarks/range"] = log.landmarks.range_m
+        h5["landmarks/bearing"] = log.landmarks.bearing_rad
+        h5["landmarks/id"] = log.landmarks.id
+        h5["world/landmarks"] = log.world_landmarks[:, :2]
+        h5["rssi/values"] = log.rssi_dbm
+        h5["rssi/anchors"] = log.rssi_anchors
+
+
+def test_format_1_log_loads_planar_and_a_planar_localizer_runs_on_it(tmp_path):
+    from locmap.localization import make_localizer, run_localizer
+    from locmap.metrics import ate
+
+    log = make_synthetic_log(seed=6, n_steps=150)
+    assert log.world_landmarks.shape[1] == 2 and log.landmarks.elevation_rad is None
+    path = tmp_path / "v1.h5"
+    _write_format_1_by_hand(path, log)
+    back = read_sensorlog(path)
+    assert back.landmarks.elevation_rad is None and not back.landmarks.has_elevation
+    assert back.world_landmarks.shape == (log.world_landmarks.shape[0], 2)
+    _assert_same(log, back)  # the noise fields format 1 lacks take their defaults
+    loc = make_localizer("ekf-slam", log=back)
+    traj, cov = run_localizer(back, loc, seed=0, progress=False)
+    assert traj.xyz.shape == (back.n_steps, 3) and cov.shape == (back.n_steps, 3, 3)
+    assert np.all(np.isfinite(traj.xyz)) and np.all(np.isfinite(cov))
+    # planar mode: the same numbers as on the in-memory log
+    ref, ref_cov = run_localizer(log, make_localizer("ekf-slam", log=log), seed=0, progress=False)
+    np.testing.assert_array_equal(traj.xyz, ref.xyz)
+    np.testing.assert_array_equal(cov, ref_cov)
+    assert ate(traj, back.truth_trajectory()).translation.rmse < 0.5
+
+
+def test_format_2_round_trip_with_elevation(tmp_path):
+    log = make_synthetic_log(seed=7, n_steps=60)
+    rng = np.random.default_rng(1)
+    log.landmarks.elevation_rad = rng.uniform(-0.5, 0.5, len(log.landmarks))
+    z = rng.uniform(-1.0, 2.0, log.world_landmarks.shape[0])
+    log.world_landmarks = np.column_stack([log.world_landmarks, z])
+    log.validate()
+    back = read_sensorlog(write_sensorlog(tmp_path / "v2.h5", log))
+    assert back.landmarks.has_elevation
+    np.testing.assert_array_equal(back.landmarks.elevation_rad, log.landmarks.elevation_rad)
+    _assert_same(log, back)
+    with h5py.File(tmp_path / "v2.h5") as h5:
+        assert h5["meta"].attrs["format_version"] == FORMAT_VERSION == 2
+    log.landmarks.elevation_rad = log.landmarks.elevation_rad[:-1]
+    with pytest.raises(InputError, match="elevation"):
         log.validate()

@@ -82,6 +82,10 @@ def test_tiny_study_ate_and_map_error_order(tiny):
     by = {r["localizer"]: r for r in first.rows if r["method"] == "compact"}
     gt, small, large = by["ground-truth"], by["small"], by["large"]
     assert gt["ate_rmse_m"] < 1e-9 < small["ate_rmse_m"] < large["ate_rmse_m"]
+    # the 3-D ATE of the mapped poses: zero for the truth, never below the planar ATE
+    assert gt["ate_3d_rmse_m"] < 1e-9
+    for r in (small, large):
+        assert r["ate_3d_rmse_m"] >= r["ate_rmse_m"] - 1e-12
     # a worse localizer gives a worse map (the poses are the only difference)
     assert gt["map_rmse_m"] < large["map_rmse_m"]
     assert gt["family"] == "ground-truth" and small["family"] == "perturbed-truth"

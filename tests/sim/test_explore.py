@@ -5,6 +5,7 @@ from __future__ import annotations
 import math
 from pathlib import Path
 
+import h5py
 import numpy as np
 import pytest
 
@@ -120,7 +121,9 @@ def test_kinematic_log_content(kinematic_run, tmp_path):
     assert np.mean(f.depth_mm > 0) > 0.8
     # landmarks: rocks of the landmark size, within range
     assert len(log.landmarks) > 0 and log.landmarks.range_m.max() <= 10.0 + 0.3
-    assert log.world_landmarks.shape == t.landmarks.shape
+    assert log.world_landmarks.shape == t.landmarks.shape == (t.landmarks.shape[0], 3)
+    assert log.landmarks.has_elevation and len(log.landmarks.elevation_rad) == len(log.landmarks)
+    assert log.noise.landmark_elevation_rad == 0.01
     # survey
     assert log.survey_xy.shape[1] == 2 and log.survey_rssi_dbm.shape == (len(log.survey_xy), 6)
     assert np.all(t.contains(log.survey_xy[:, 0], log.survey_xy[:, 1], margin=0.99))
@@ -143,6 +146,13 @@ def test_kinematic_log_content(kinematic_run, tmp_path):
         assert np.array_equal(getattr(back, name), getattr(log, name), equal_nan=True), name
     assert np.array_equal(back.frames.depth_mm, f.depth_mm)
     assert back.config == log.config and back.world_id == "tiny-v0" and back.seed == 3
+    # format 2: the elevation and the 3-D world landmarks come back
+    with h5py.File(path) as h5:
+        assert h5["meta"].attrs["format_version"] == 2 and "landmarks/elevation" in h5
+    for name in ("step", "range_m", "bearing_rad", "id", "elevation_rad"):
+        assert np.array_equal(getattr(back.landmarks, name), getattr(log.landmarks, name)), name
+    assert np.array_equal(back.world_landmarks, log.world_landmarks)
+    assert back.noise == log.noise
 
 
 def test_noiseless_odometry_matches_the_truth():
@@ -158,6 +168,54 @@ def test_noiseless_odometry_matches_the_truth():
         pose = se2_compose(pose, log.odom_delta[i])
     assert np.allclose(pose[:2], log.truth_xyz[-1, :2], atol=1e-9)
     assert log.noise.odom_xy_per_m == 0.0
+
+
+def test_noiseless_elevation_is_the_true_geometry():
+    cfg = ExploreConfig(
+        route_csv=str(ROUTE),
+        max_time_s=20.0,
+        sensors=SensorsConfig(noise=False, camera=CameraConfig(enabled=False)),
+    )
+    log = explore("tiny-v0", seed=0, config=cfg).log
+    lm = log.landmarks
+    assert len(lm) > 20 and log.noise.landmark_elevation_rad == 0.0
+    w = log.world_landmarks[lm.id]
+    base = log.truth_xyz[lm.step]
+    horizontal = np.hypot(w[:, 0] - base[:, 0], w[:, 1] - base[:, 1])
+    expect = np.arctan2(w[:, 2] - base[:, 2], horizontal)
+    np.testing.assert_allclose(lm.elevation_rad, expect, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(lm.range_m, horizontal, rtol=0, atol=1e-9)
+
+
+def test_elevation_leaves_every_other_array_of_the_log_alone(monkeypatch):
+    """The format-2 log is the planar one plus elevation: no other draw moves."""
+    t = get_terrain("tiny-v0")
+    cfg = ExploreConfig(
+        route_csv=str(ROUTE),
+        max_time_s=20.0,
+        sensors=NO_CAMERA,
+        survey=SurveyConfig(enabled=True, lane_spacing_m=3.0),
+    )
+    full = explore(t, seed=5, config=cfg).log
+    monkeypatch.setattr(t, "landmarks", t.landmarks[:, :2].copy())
+    planar = explore(t, seed=5, config=cfg).log
+    assert planar.landmarks.elevation_rad is None and full.landmarks.has_elevation
+    for name in (
+        "t",
+        "truth_xyz",
+        "truth_quat_xyzw",
+        "odom_delta",
+        "imu_rpy",
+        "imu_gyro",
+        "rssi_dbm",
+        "survey_xy",
+        "survey_rssi_dbm",
+    ):
+        assert np.array_equal(getattr(full, name), getattr(planar, name), equal_nan=True), name
+    assert len(full.landmarks) > 20
+    for name in ("step", "range_m", "bearing_rad", "id"):
+        assert np.array_equal(getattr(full.landmarks, name), getattr(planar.landmarks, name))
+    assert np.array_equal(full.world_landmarks[:, :2], planar.world_landmarks)
 
 
 def test_kinematic_runs_are_identical_files(kinematic_run, tmp_path):

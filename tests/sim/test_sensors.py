@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from locmap.camera import backproject
+from locmap.errors import ConfigError, InputError
 from locmap.geometry import apply_transform, se2_compose, se3_from_xyz_rpy
 from locmap.sim.depth_camera import CameraConfig, DepthCamera, camera_extrinsics, depth_to_mm
 from locmap.sim.radio import RadioConfig, RadioModel
@@ -174,6 +175,102 @@ def test_landmark_observations_geometry():
     assert np.all(hidden.id == -1)
 
 
+def test_elevation_of_a_landmark_straight_ahead_on_flat_ground():
+    # base origin H0 above flat ground at z = 2, heading 30 deg; a 1 m mast 6 m straight ahead
+    yaw = math.radians(30.0)
+    poses = np.array([[1.0, -2.0, yaw]])
+    base_z = np.array([2.0 + H0])
+    lm = np.array([[1.0 + 6.0 * math.cos(yaw), -2.0 + 6.0 * math.sin(yaw), 3.0]])
+    obs = landmark_observations(poses, lm, [0], LandmarkConfig(), None, base_z=base_z)
+    assert obs.has_elevation and len(obs) == 1
+    assert obs.range_m[0] == pytest.approx(6.0, abs=1e-12)
+    assert obs.bearing_rad[0] == pytest.approx(0.0, abs=1e-12)
+    assert obs.elevation_rad[0] == pytest.approx(math.atan((1.0 - H0) / 6.0), abs=1e-12)
+    # and one below the sensor, to the left: negative elevation, bearing +90 deg
+    lm_low = np.array([[1.0 - 4.0 * math.sin(yaw), -2.0 + 4.0 * math.cos(yaw), 2.0 - 1.0]])
+    low = landmark_observations(poses, lm_low, [0], LandmarkConfig(), None, base_z=base_z)
+    assert low.bearing_rad[0] == pytest.approx(math.pi / 2, abs=1e-12)
+    assert low.elevation_rad[0] == pytest.approx(-math.atan((1.0 + H0) / 4.0), abs=1e-12)
+
+
+def _hilly_run(n=300, seed=0):
+    rng = np.random.default_rng(seed)
+    poses = _circle_poses(n=n)
+    base_z = 0.8 * np.sin(0.05 * np.arange(n)) + H0
+    lm = np.column_stack([rng.uniform(-6, 6, (25, 2)), rng.uniform(-1.5, 2.5, 25)])
+    return poses, base_z, lm
+
+
+def test_noise_free_elevation_is_the_true_geometry():
+    poses, base_z, lm = _hilly_run()
+    obs = landmark_observations(
+        poses, lm, np.arange(len(poses)), LandmarkConfig(), None, base_z=base_z
+    )
+    assert len(obs) > 500
+    p = poses[obs.step]
+    heading = p[:, 2] + obs.bearing_rad
+    # the observation rebuilds the landmark in 3-D: horizontal range, bearing, elevation
+    rebuilt = np.column_stack(
+        [
+            p[:, 0] + obs.range_m * np.cos(heading),
+            p[:, 1] + obs.range_m * np.sin(heading),
+            base_z[obs.step] + obs.range_m * np.tan(obs.elevation_rad),
+        ]
+    )
+    np.testing.assert_allclose(rebuilt, lm[obs.id], rtol=0, atol=1e-9)
+    # the slant range follows: hypot(horizontal, dz) = range / cos(elevation)
+    slant = np.linalg.norm(lm[obs.id] - np.column_stack([p[:, :2], base_z[obs.step]]), axis=1)
+    np.testing.assert_allclose(obs.range_m / np.cos(obs.elevation_rad), slant, rtol=1e-12)
+
+
+def test_elevation_moves_no_range_or_bearing_draw():
+    poses, base_z, lm = _hilly_run()
+    steps = np.arange(0, len(poses), 2)
+    cfg = LandmarkConfig(elevation_std_rad=0.02)
+    flat = landmark_observations(poses, lm[:, :2], steps, cfg, np.random.default_rng(7))
+    assert flat.elevation_rad is None
+    rng = np.random.default_rng(7)
+    full = landmark_observations(
+        poses, lm, steps, cfg, rng, base_z=base_z, elevation_rng=np.random.default_rng(99)
+    )
+    # which landmarks are seen, and their range and bearing: bit for bit the planar sensor's
+    for name in ("step", "id", "range_m", "bearing_rad"):
+        assert np.array_equal(getattr(full, name), getattr(flat, name)), name
+    # ... and rng has drawn exactly what the planar sensor drew
+    after_flat = np.random.default_rng(7)
+    landmark_observations(poses, lm[:, :2], steps, cfg, after_flat)
+    assert rng.random() == after_flat.random()
+    # the elevation noise: zero-mean Gaussian of elevation_std_rad
+    clean = landmark_observations(poses, lm, steps, cfg, None, base_z=base_z)
+    res = full.elevation_rad - clean.elevation_rad
+    assert res.size > 500
+    assert np.std(res) == pytest.approx(0.02, rel=0.1)
+    assert abs(np.mean(res)) < 4 * 0.02 / math.sqrt(res.size)
+    # without its own stream: a child of rng, which still moves no draw of rng
+    child = landmark_observations(poses, lm, steps, cfg, np.random.default_rng(7), base_z=base_z)
+    assert np.array_equal(child.range_m, flat.range_m)
+    assert np.array_equal(child.bearing_rad, flat.bearing_rad)
+    assert not np.array_equal(child.elevation_rad, clean.elevation_rad)
+    # noise off: the true elevation
+    quiet = LandmarkConfig(noise=False)
+    off = landmark_observations(poses, lm, steps, quiet, np.random.default_rng(7), base_z=base_z)
+    assert np.array_equal(off.elevation_rad, clean.elevation_rad)
+
+
+def test_landmark_observations_input_checks():
+    poses, base_z, lm = _hilly_run(n=10)
+    with pytest.raises(InputError, match="base_z"):
+        landmark_observations(poses, lm, np.arange(10), LandmarkConfig(), None)
+    with pytest.raises(InputError, match="base_z"):
+        landmark_observations(poses, lm, np.arange(10), LandmarkConfig(), None, base_z=base_z[:5])
+    with pytest.raises(ConfigError, match="elevation_std_rad"):
+        LandmarkConfig(elevation_std_rad=-0.1)
+    none = landmark_observations(
+        poses, lm, np.arange(10), LandmarkConfig(enabled=False), None, base_z=base_z
+    )
+    assert len(none) == 0 and none.has_elevation
+
+
 def test_rssi_decreases_with_distance_without_shadowing():
     anchors = np.array([[0.0, 0.0, 2.0]])
     radio = RadioModel(anchors, RadioConfig(shadowing=False, noise=False), seed=1)
@@ -214,5 +311,7 @@ def test_sensor_noise_mapping():
     assert n.odom_yaw_per_rad == pytest.approx(math.sqrt(od.alpha1 / 2))
     assert n.odom_yaw_per_m == pytest.approx(math.sqrt(2 * od.alpha2))
     assert n.rssi_db == 2.0 and n.landmark_range_m == 0.05
+    assert n.landmark_elevation_rad == cfg.landmarks.elevation_std_rad == 0.01
     off = sensor_noise(SensorsConfig(noise=False))
     assert off.odom_xy_per_m == 0 and off.rssi_db == 0 and off.imu_rp_rad == 0
+    assert off.landmark_elevation_rad == 0

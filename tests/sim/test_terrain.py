@@ -132,6 +132,33 @@ def test_crater_and_rock_counts_follow_the_power_laws():
     )
 
 
+def test_landmarks_stand_where_the_sensor_sees_them():
+    # rocks: x, y of the centre (bit for bit), z of the top, which the truth surface reaches
+    t = get_terrain("tiny-v0")
+    assert t.landmark_kind == "rocks" and t.landmarks.shape[1] == 3
+    keep = t.rocks.diameter >= t.spec.landmarks.min_rock_diameter_m
+    assert np.array_equal(t.landmarks[:, 0], t.rocks.x[keep])
+    assert np.array_equal(t.landmarks[:, 1], t.rocks.y[keep])
+    top = t.rocks.z_center[keep] + t.rocks.semi_z[keep]
+    assert np.array_equal(t.landmarks[:, 2], top)
+    ground = t.ground(t.landmarks[:, 0], t.landmarks[:, 1])
+    np.testing.assert_allclose(t.landmarks[:, 2] - ground, t.rocks.height[keep], atol=1e-12)
+    assert np.all(t.height(t.landmarks[:, 0], t.landmarks[:, 1]) >= t.landmarks[:, 2])
+    # beacons: a mast on the ground, x, y those of the beacon grid the world seed fixes
+    from locmap.sim.relief import _TAG_BEACONS, _jittered_grid, world_rng
+    from locmap.sim.terrain import BEACON_MAST_HEIGHT_M
+
+    for wid, n in (("flat-v0", 12), ("mars-v0", None)):
+        b = get_terrain(wid)
+        assert b.landmark_kind == "beacons" and b.landmarks.shape[1] == 3
+        n = b.landmarks.shape[0] if n is None else n
+        xy = _jittered_grid(world_rng(b.spec.seed, _TAG_BEACONS), n, b.origin_xy, b.size_m)
+        assert np.array_equal(b.landmarks[:, :2], xy)
+        z = b.height(xy[:, 0], xy[:, 1]) + BEACON_MAST_HEIGHT_M
+        assert np.array_equal(b.landmarks[:, 2], z)
+    assert np.all(get_terrain("flat-v0").landmarks[:, 2] == BEACON_MAST_HEIGHT_M)
+
+
 def test_relief_of_the_thesis_worlds():
     lo, hi = get_terrain("lunar-v0").z_bounds()
     assert -3.7 < lo < -2.9 and 5.8 < hi < 6.8

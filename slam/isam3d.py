@@ -1,0 +1,523 @@
+"""The 3-D (height-observing) mode of :class:`slam.isam.ISAM2Slam`: Pose3 states, Point3 landmarks.
+
+Entered when the log's steps carry landmark elevations (SensorLog format 2). The graph:
+
+* ``X(k)``: ``gtsam.Pose3`` (``T_world_base``), ``L(j)``: ``gtsam.Point3``;
+* a prior on ``X(0)``: ``x, y, z, yaw`` from the initial estimate, roll and pitch left to
+  the attitude factor;
+* per step a ``BetweenFactorPose3`` built from the wheel odometry ``(dx, dy, dyaw)`` (the
+  horizontal SE(2) increment in the previous heading frame) and the IMU's roll and pitch:
+  the relative rotation ``R_rp(k-1)^T Rz(dyaw) R_rp(k)`` and the relative translation
+  ``R_rp(k-1)^T (dx, dy, dz)`` with ``dz = -sin(pitch) dx + cos(pitch) sin(roll) dy`` along
+  the mean attitude of the step (as :func:`slam.models3d.motion_model3`). Its noise: the
+  odometry's (:meth:`SensorNoise.odom_std`), a height process noise of ``z_std_per_m`` per
+  metre driven, and a loose relative tilt: roll and pitch come from the attitude factors,
+  so the odometry factor must not count the IMU a second time (for the same reason the
+  IMU's share of the EKF's height noise, :func:`slam.ekf3d.height_process_var`, is not
+  added: the uncertain tilt of ``X(k-1)`` already carries it into the height);
+* per pose an ``AttitudeFactorPose3`` from the IMU's roll and pitch (the body's up axis
+  ``R_rp^T e_z`` must map to the world's), sigma ``imu_rp_rad``;
+* per observation a ``BearingRangeFactor3D``: the levelled-frame measurement (horizontal
+  range ``r``, bearing ``b``, elevation ``e``) is the point ``p_level = (r cos b, r sin b,
+  r tan e)``, turned into the base frame with the IMU's roll and pitch, ``p_base = R_rp^T
+  p_level``, and observed as ``Unit3(p_base), |p_base|``; its Gaussian noise is the
+  SensorNoise of ``(r, b, e)`` carried through that map to Unit3's local coordinates and the
+  range.
+
+GTSAM's Pose3 tangent is ``(omega, v)`` in the body frame (it perturbs on the right);
+:func:`xyz_yaw_cov` turns a marginal into the world ``x, y, z, yaw`` covariance that
+:class:`~locmap.localization.PoseEstimate` carries. Each step's estimate and marginal come
+from the root clique (:func:`root_marginal`); a step without observations waits for the next
+observing one (``fold_blind_steps``), its estimate an EKF step of the previous one through
+the odometry and the attitude factor.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from locmap.errors import ConfigError, InputError
+from locmap.localization import LogStep, PoseEstimate
+from locmap.sensorlog import SensorNoise
+from locmap.trajectory import Trajectory
+from slam.association import DISCARD, NEW, jcbb, nearest_neighbor
+from slam.ekf3d import (
+    distinct_new3,
+    gate_3dof,
+    innovations3,
+    joint_nis3,
+    step_elevations,
+)
+from slam.models import check_step
+from slam.models3d import inverse_observation3, measurement_cov3
+
+__all__ = [
+    "landmark_measurement3",
+    "odometry_between3",
+    "prior_cov6",
+    "root_marginal",
+    "rot_roll_pitch",
+    "unit3_basis",
+    "xyz_yaw_cov",
+    "xyz_yaw_jacobian",
+]
+
+#: Standard deviation (rad) of the relative tilt in an odometry factor: loose, since the
+#: attitude factors carry the IMU's roll and pitch (0.1 rad adds 0.04 % to their
+#: information at the default 2 mrad).
+TILT_STD_RAD = 0.1
+#: Standard deviation (m) of the prior on the start height when the initial estimate has none.
+Z_UNKNOWN_STD_M = 10.0
+#: Floors (m, rad) of the odometry and attitude standard deviations (see slam.isam._ODOM_FLOOR).
+_FLOOR = 1e-4
+_PRIOR_FLOOR = 1e-6
+_E_Z = np.array([0.0, 0.0, 1.0])
+
+
+def rot_roll_pitch(roll, pitch) -> np.ndarray:
+    """``Ry(pitch) Rx(roll)`` (3, 3): the base's attitude in its levelled frame (REP-103)."""
+    cr, sr, cp, sp = np.cos(roll), np.sin(roll), np.cos(pitch), np.sin(pitch)
+    return np.array([[cp, sp * sr, sp * cr], [0.0, cr, -sr], [-sp, cp * sr, cp * cr]])
+
+
+def _rot_z(yaw) -> np.ndarray:
+    c, s = np.cos(yaw), np.sin(yaw)
+    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+
+
+def odometry_between3(u, rp_prev, rp_cur, noise: SensorNoise, z_std_per_m: float):
+    """The relative pose ``T_{k-1}^-1 T_k`` an odometry step measures, and its covariance.
+
+    Parameters
+    ----------
+    u : (3,) array_like
+        ``dx, dy, dyaw``: the horizontal increment in the previous heading frame.
+    rp_prev, rp_cur : (2,) array_like
+        The IMU's roll and pitch at steps ``k-1`` and ``k``; the height follows their mean.
+    noise : SensorNoise
+    z_std_per_m : float
+        Height process noise per metre driven.
+
+    Returns
+    -------
+    R : (3, 3) ndarray
+        Relative rotation.
+    t : (3,) ndarray
+        Relative translation (in the frame of ``k-1``).
+    cov : (6, 6) ndarray
+        Covariance of GTSAM's between error, tangent ``(omega, v)`` at the measurement.
+    """
+    u = np.asarray(u, dtype=float)
+    rp_prev = np.asarray(rp_prev, dtype=float)
+    rp_cur = np.asarray(rp_cur, dtype=float)
+    roll, pitch = 0.5 * (rp_prev + rp_cur)
+    kx, ky = -np.sin(pitch), np.cos(pitch) * np.sin(roll)
+    Rp, Rc, Rz = rot_roll_pitch(*rp_prev), rot_roll_pitch(*rp_cur), _rot_z(u[2])
+    R = Rp.T @ Rz @ Rc
+    t = Rp.T @ np.array([u[0], u[1], kx * u[0] + ky * u[1]])
+    # the error xi of T_true = T_meas Exp(xi), linear in the noises
+    # n = (tilt_x, tilt_y, dyaw, dx, dy, dz_process)
+    A = np.zeros((6, 6))
+    A[0, 0] = A[1, 1] = 1.0  # tilt about the body x and y axes of k
+    A[:3, 2] = Rc.T @ _E_Z  # the yaw increment turns about the world's vertical
+    A[3:, 3:] = Rc.T @ Rz.T @ np.array([[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [kx, ky, 1.0]])
+    s_x, s_y, s_yaw = np.maximum(noise.odom_std(u), _FLOOR)
+    # the IMU's part of the height noise (slam.ekf3d.height_process_var) is left out: here
+    # the tilt of X(k-1) is a variable, and its uncertainty already moves R_{k-1} t
+    var_z = (z_std_per_m * float(np.hypot(u[0], u[1]))) ** 2 + _FLOOR**2
+    Sn = np.diag([TILT_STD_RAD**2, TILT_STD_RAD**2, s_yaw**2, s_x**2, s_y**2, var_z])
+    cov = A @ Sn @ A.T
+    return R, t, 0.5 * (cov + cov.T)
+
+
+def landmark_measurement3(meas, roll_pitch, noise: SensorNoise):
+    """Levelled-frame observations as base-frame points, with their bearing-range covariance.
+
+    Parameters
+    ----------
+    meas : (K, 3) array_like
+        ``range_m`` (horizontal), ``bearing_rad``, ``elevation_rad``.
+    roll_pitch : (2,) array_like
+        The IMU's roll and pitch at the step.
+    noise : SensorNoise
+
+    Returns
+    -------
+    p_base : (K, 3) ndarray
+    cov : (K, 3, 3) ndarray
+        Covariance of ``(Unit3 local coordinates (2), range (1))``, in the tangent basis of
+        ``gtsam.Unit3(p_base)`` (:func:`unit3_basis`, the same formula as GTSAM's).
+    """
+    meas = np.asarray(meas, dtype=float).reshape(-1, 3)
+    r, b, e = meas.T
+    cb, sb, te = np.cos(b), np.sin(b), np.tan(e)
+    p_level = np.column_stack([r * cb, r * sb, r * te])
+    Rt = rot_roll_pitch(*np.asarray(roll_pitch, dtype=float)).T
+    p_base = p_level @ Rt.T
+    k = meas.shape[0]
+    J = np.zeros((k, 3, 3))  # d p_level / d (r, b, e)
+    J[:, 0, 0], J[:, 0, 1] = cb, -r * sb
+    J[:, 1, 0], J[:, 1, 1] = sb, r * cb
+    J[:, 2, 0], J[:, 2, 2] = te, r / np.cos(e) ** 2
+    n = np.linalg.norm(p_base, axis=1)
+    u = p_base / n[:, None]
+    D = np.concatenate([np.swapaxes(unit3_basis(u), 1, 2), u[:, None, :]], axis=1)
+    H = (D / n[:, None, None]) @ Rt @ J  # d (Unit3 local, range) / d (r, b, e)
+    H[:, 2] *= n[:, None]  # the range row is u^T, not u^T / n
+    cov = H @ measurement_cov3(noise) @ np.swapaxes(H, 1, 2)
+    return p_base, 0.5 * (cov + np.swapaxes(cov, 1, 2))
+
+
+def unit3_basis(u) -> np.ndarray:
+    """Tangent bases ``(K, 3, 2)`` of unit vectors ``u (K, 3)``, as ``gtsam.Unit3.basis``.
+
+    ``b1 = normalize(u x a)`` with ``a`` the coordinate axis of the smallest ``|u_i|``
+    (GTSAM's rule, ties to the first), ``b2 = u x b1``.
+    """
+    u = np.asarray(u, dtype=float).reshape(-1, 3)
+    a = np.eye(3)[np.argmin(np.abs(u), axis=1)]
+    b1 = _cross(u, a)
+    b1 /= np.sqrt(np.einsum("ij,ij->i", b1, b1))[:, None]
+    return np.stack([b1, _cross(u, b1)], axis=2)
+
+
+def _cross(a, b) -> np.ndarray:
+    """Row-wise cross product of (K, 3) arrays (np.cross costs ~60 us a call at K = 10)."""
+    return np.column_stack(
+        [
+            a[:, 1] * b[:, 2] - a[:, 2] * b[:, 1],
+            a[:, 2] * b[:, 0] - a[:, 0] * b[:, 2],
+            a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0],
+        ]
+    )
+
+
+def xyz_yaw_jacobian(R) -> np.ndarray:
+    """``d (x, y, z, yaw) / d (omega, v)`` (4, 6) of a pose with rotation ``R`` (3, 3).
+
+    Right perturbation ``T Exp(omega, v)``: the position moves by ``R v``, the rotation by
+    the world-frame rotation vector ``R omega``; yaw is ``atan2(R[1, 0], R[0, 0])``.
+    """
+    R = np.asarray(R, dtype=float)
+    c = R[:, 0]
+    h2 = c[0] ** 2 + c[1] ** 2
+    J = np.zeros((4, 6))
+    J[:3, 3:] = R
+    J[3, :3] = np.array([-c[2] * c[0] / h2, -c[2] * c[1] / h2, 1.0]) @ R
+    return J
+
+
+def xyz_yaw_cov(R, cov6) -> np.ndarray:
+    """The world ``x, y, z, yaw`` covariance (4, 4) of a Pose3 tangent covariance (6, 6)."""
+    J = xyz_yaw_jacobian(R)
+    P = J @ np.asarray(cov6, dtype=float) @ J.T
+    return 0.5 * (P + P.T)
+
+
+def prior_cov6(R, cov4, tilt_std: float = TILT_STD_RAD) -> np.ndarray:
+    """A Pose3 tangent covariance (6, 6) whose ``x, y, z, yaw`` part is ``cov4`` (4, 4).
+
+    The two remaining directions (tilt about the world's x and y axes) get ``tilt_std``,
+    independent of the rest; :func:`xyz_yaw_cov` of the result gives ``cov4`` back.
+    """
+    R = np.asarray(R, dtype=float)
+    J = np.zeros((6, 6))
+    J[:2, :3] = R[:2]  # world rotation vector x, y
+    J[2:] = xyz_yaw_jacobian(R)
+    S = np.zeros((6, 6))
+    S[0, 0] = S[1, 1] = tilt_std**2
+    S[2:, 2:] = np.asarray(cov4, dtype=float)
+    Ji = np.linalg.inv(J)
+    P = Ji @ S @ Ji.T
+    return 0.5 * (P + P.T)
+
+
+def root_marginal(isam, key) -> tuple[np.ndarray, np.ndarray]:
+    """The Gauss-Newton step and the marginal covariance of ``key``, from its marginal factor.
+
+    Exact for any key (the mean of a Gaussian marginal is that part of the joint optimum);
+    for a variable of the Bayes tree's root clique (the newest pose: iSAM2 orders the keys
+    of the new factors last) it comes from the root alone, so it costs the same at every
+    step, whereas ``calculateEstimate`` first brings the whole ``delta`` up to date
+    (wildfire back-substitution, which grows with the tree).
+
+    Returns
+    -------
+    delta : (d,) ndarray
+        ``key``'s part of the solution, to retract its linearization point by.
+    cov : (d, d) ndarray
+        Its marginal covariance, in the tangent space (as ``marginalCovariance``).
+    """
+    f = isam.marginalFactor(key)
+    R_inv = np.linalg.inv(f.R())
+    cov = R_inv @ R_inv.T
+    return R_inv @ f.d(), 0.5 * (cov + cov.T)
+
+
+#: Tangent basis of the world's up axis (the attitude factors' reference direction).
+_B_UP = unit3_basis(_E_Z)[0]
+
+
+class Pose3Steps:
+    """The 3-D mode of :class:`slam.isam.ISAM2Slam` (a mixin: it reads the smoother's state).
+
+    It uses ``self._g`` (gtsam), ``self._isam``, ``self.noise``, ``self.z_std_per_m``, the
+    association settings and the bookkeeping lists ``_t``, ``_ids``, ``_slot``, ``_lm``.
+    """
+
+    @property
+    def pose_cov4(self) -> np.ndarray | None:
+        """The ``x, y, z, yaw`` marginal covariance (4, 4) of the last step (3-D mode), or None.
+
+        :class:`~locmap.localization.PoseEstimate` carries its ``x, y, yaw`` block and the
+        ``z`` variance, not the cross terms of ``z``; the 4-DoF NEES needs them.
+        """
+        return None if self._cov4 is None else self._cov4.copy()
+
+    def _enter_3d(self) -> None:
+        if self.noise.landmark_elevation_rad <= 0:
+            raise ConfigError(
+                f"{self.name}: noise: landmark_elevation_rad must be > 0 for 3-D SLAM "
+                f"(got {self.noise.landmark_elevation_rad})"
+            )
+        g = self._g
+        self._att_noise = g.noiseModel.Isotropic.Sigma(2, max(self.noise.imu_rp_rad, _FLOOR))
+        self._up = g.Unit3(_E_Z)
+        # the 2-dof gates as 3-dof quantiles of the same probabilities (slam.ekf3d)
+        self._gates3 = (gate_3dof(self.gate), gate_3dof(self.new_threshold))
+        self._pose3 = None  # gtsam.Pose3 estimate of X(k)
+        self._cov4 = None  # its x, y, z, yaw marginal covariance
+        self._rp_prev = None
+        self._cov6 = None  # its tangent marginal
+        # steps without observations wait for the next observing step (fold_blind_steps)
+        self._pending_graph, self._pending_values = g.NonlinearFactorGraph(), g.Values()
+
+    def _step3(self, step: LogStep) -> PoseEstimate:
+        g = self._g
+        X, L = g.symbol_shorthand.X, g.symbol_shorthand.L
+        rng, brg, ids = check_step(step, self.name)
+        elev = step_elevations(step, self.name)
+        z = np.column_stack([rng, brg, elev])
+        rp = np.asarray(step.imu, dtype=float)[:2]
+        R_rp = rot_roll_pitch(*rp)
+        graph, values = g.NonlinearFactorGraph(), g.Values()
+        k = self._k + 1
+        if k == 0:
+            init = self._initial
+            z0 = 0.0 if init.z is None else init.z
+            var_z0 = Z_UNKNOWN_STD_M**2 if init.z is None else init.z_var
+            pose = g.Pose3(g.Rot3(_rot_z(init.yaw) @ R_rp), np.array([init.x, init.y, z0]))
+            idx = np.array([0, 1, 3])
+            P4 = np.zeros((4, 4))
+            P4[np.ix_(idx, idx)] = init.cov
+            P4[2, 2] = var_z0
+            # floors: a start anchored at the truth has a singular covariance (slam.isam)
+            cov6 = prior_cov6(pose.rotation().matrix(), P4) + _PRIOR_FLOOR**2 * np.eye(6)
+            graph.add(g.PriorFactorPose3(X(0), pose, g.noiseModel.Gaussian.Covariance(cov6)))
+        else:
+            u = np.asarray(step.odom, dtype=float)
+            Rm, tm, cov6 = odometry_between3(u, self._rp_prev, rp, self.noise, self.z_std_per_m)
+            meas = g.Pose3(g.Rot3(Rm), tm)
+            self._odom = (meas, cov6)
+            graph.add(
+                g.BetweenFactorPose3(X(k - 1), X(k), meas, g.noiseModel.Gaussian.Covariance(cov6))
+            )
+            pose = self._pose3.compose(meas)
+        b_up = R_rp.T @ _E_Z
+        graph.add(g.AttitudeFactorPose3(X(k), self._up, self._att_noise, g.Unit3(b_up)))
+        if k > 0 and z.shape[0] == 0 and self.fold_blind_steps:
+            # no observation: X(k)'s marginal is X(k-1)'s carried through the odometry and
+            # conditioned on the attitude factor (a small EKF step); the factors wait
+            est, cov6 = self._blind_update(pose, b_up)
+            self._pending_graph.push_back(graph)
+            self._pending_values.insert(X(k), est)
+            return self._estimate(k, step, rp, est, cov6)
+        values.insert(X(k), pose)
+        if z.shape[0]:
+            unknown = self.association in ("nn", "jcbb") or (
+                self.association == "auto" and np.any(ids < 0)
+            )
+            if unknown:
+                self._flush()  # the joint marginal of the association needs X(k-1)
+            assign = self._assign3(z, ids, pose, k, step)
+            p_base, covs = landmark_measurement3(z, rp, self.noise)
+            for i in range(z.shape[0]):
+                j = int(assign[i])
+                if j == NEW:
+                    j = len(self._ids)
+                    self._ids.append(-1)
+                    self._lm.append(np.full(3, np.nan))
+                elif j < 0:
+                    continue
+                if np.isnan(self._lm[j][0]):  # first sighting: initial value from this step
+                    self._lm[j] = np.asarray(pose.transformFrom(p_base[i]), dtype=float)
+                    values.insert(L(j), self._lm[j])
+                graph.add(
+                    g.BearingRangeFactor3D(
+                        X(k),
+                        L(j),
+                        g.Unit3(p_base[i]),
+                        float(np.linalg.norm(p_base[i])),
+                        g.noiseModel.Gaussian.Covariance(covs[i]),
+                    )
+                )
+        if self._pending_values.size():
+            self._pending_graph.push_back(graph)
+            self._pending_values.insert(values)
+            graph, values = self._pending_graph, self._pending_values
+            self._pending_graph, self._pending_values = g.NonlinearFactorGraph(), g.Values()
+        self._isam.update(graph, values)
+        if self.root_marginal is not False:
+            delta, cov6 = root_marginal(self._isam, X(k))
+            est = pose.retract(delta)
+        else:
+            est = self._isam.calculateEstimatePose3(X(k))
+            cov6 = self._isam.marginalCovariance(X(k))
+        return self._estimate(k, step, rp, est, cov6)
+
+    def _blind_update(self, pose, b_up):
+        """EKF step of a pose without observations: ``(estimate, tangent covariance)``.
+
+        Prediction: ``P = Ad(m^-1) P Ad(m^-1)^T + Q`` for the step's odometry ``m`` (right
+        perturbations). Update with the attitude factor ``e = B^T R b`` (GTSAM's Unit3
+        error of the world's up axis against the measured ``b`` turned into the world),
+        ``de / d omega = -B^T R [b]x``.
+        """
+        meas, Q = self._odom
+        Ad = meas.inverse().AdjointMap()
+        P = Ad @ self._cov6 @ Ad.T + Q
+        R = pose.rotation().matrix()
+        B = _B_UP
+        e = B.T @ (R @ b_up)
+        H = np.zeros((2, 6))
+        H[:, :3] = -B.T @ R @ _skew(b_up)
+        S = H @ P @ H.T + self._att_noise.sigma() ** 2 * np.eye(2)
+        K = np.linalg.solve(S, H @ P).T
+        I_KH = np.eye(6) - K @ H
+        P = I_KH @ P @ I_KH.T + self._att_noise.sigma() ** 2 * K @ K.T  # Joseph form
+        return pose.retract(-K @ e), 0.5 * (P + P.T)
+
+    def _flush(self) -> None:
+        """Hand iSAM2 the steps that are waiting (``finalize``, unknown association)."""
+        if self._pending_values.size():
+            self._isam.update(self._pending_graph, self._pending_values)
+            g = self._g
+            self._pending_graph, self._pending_values = g.NonlinearFactorGraph(), g.Values()
+
+    def _estimate(self, k: int, step: LogStep, rp, est, cov6) -> PoseEstimate:
+        self._final = None
+        R = est.rotation().matrix()
+        P4 = xyz_yaw_cov(R, cov6)
+        self._pose3, self._cov6, self._cov4 = est, cov6, P4
+        self._rp_prev = rp
+        self._k = k
+        self._t.append(float(step.t))
+        self._causal.append(est.matrix())
+        t = est.translation()
+        idx = np.array([0, 1, 3])
+        return PoseEstimate(
+            float(t[0]),
+            float(t[1]),
+            float(np.arctan2(R[1, 0], R[0, 0])),
+            P4[np.ix_(idx, idx)],
+            T_world_base=est.matrix(),
+            z=float(t[2]),
+            z_var=max(float(P4[2, 2]), 0.0),
+        )
+
+    def _assign3(self, z, ids, pose, k: int, step: LogStep) -> np.ndarray:
+        """Map slots (or NEW / DISCARD) of the step's observations ``z (m, 3)``."""
+        mode = self.association
+        if mode == "auto":
+            mode = "known" if np.all(ids >= 0) else "nn"
+        if mode != "known":
+            return self._associate3(z, pose, k, mode)
+        if np.any(ids < 0):
+            i = int(np.flatnonzero(ids < 0)[0])
+            raise InputError(
+                f"{self.name}: step {step.index}: landmark_id[{i}] = -1 but "
+                "association='known' needs ids (use 'nn' or 'jcbb')"
+            )
+        slots = []
+        for lid in ids.tolist():
+            if lid not in self._slot:
+                self._slot[lid] = len(self._ids)
+                self._ids.append(lid)
+                self._lm.append(np.full(3, np.nan))
+            slots.append(self._slot[lid])
+        return np.array(slots, dtype=np.int64)
+
+    def _associate3(self, z, pose, k: int, mode: str) -> np.ndarray:
+        """Unknown association on the full range-bearing-elevation innovation (3 dof).
+
+        As the planar ``_associate``: the landmarks near the step's observed points are the
+        candidates; their joint marginal with ``X(k-1)`` (iSAM2's, with the cross terms) is
+        carried to step ``k`` through the step's odometry (in Pose3's tangent space, as the
+        between factor composes), turned into ``x, y, z, yaw``, and gated with the 3-dof
+        gates of :mod:`slam.ekf3d`.
+        """
+        g = self._g
+        X, L = g.symbol_shorthand.X, g.symbol_shorthand.L
+        R3 = measurement_cov3(self.noise)
+        R = pose.rotation().matrix()
+        t = pose.translation()
+        mean4 = np.array([t[0], t[1], t[2], np.arctan2(R[1, 0], R[0, 0])])
+        gate, new = self._gates3
+        assign = np.full(z.shape[0], NEW, dtype=np.int64)
+        if self._ids and k > 0:
+            for j in range(len(self._ids)):
+                self._lm[j] = np.asarray(self._isam.calculateEstimatePoint3(L(j)), dtype=float)
+            lms = np.array(self._lm)
+            pts = inverse_observation3(mean4, z)[0]
+            dist = np.linalg.norm(lms[None, :, :] - pts[:, None, :], axis=2)
+            cand = np.flatnonzero((dist <= self.candidate_radius_m).any(axis=0))
+            if cand.size:
+                keys = [X(k - 1)] + [L(int(j)) for j in cand]
+                joint = self._isam.jointMarginalCovariance(keys).fullMatrix()
+                # X(k-1)'s tangent -> X(k)'s (xi_k = Ad(m^-1) xi_{k-1} + xi_m, the between
+                # factor's), then x, y, z, yaw of the predicted pose; landmarks are world points
+                M, S = self._odom
+                A = np.eye(joint.shape[0])
+                A[:6, :6] = M.inverse().AdjointMap()
+                P = A @ joint @ A.T
+                P[:6, :6] += S
+                J = np.zeros((4 + 3 * cand.size, joint.shape[0]))
+                J[:4, :6] = xyz_yaw_jacobian(R)
+                J[4:, 6:] = np.eye(3 * cand.size)
+                P = J @ P @ J.T
+                P = 0.5 * (P + P.T)
+                mean = np.concatenate([mean4, lms[cand].reshape(-1)])
+                nu, _, d2 = innovations3(mean, P, z, R3)
+                if mode == "jcbb":
+                    local = jcbb(
+                        d2,
+                        joint_nis3(mean, P, R3, nu),
+                        gate=gate,
+                        new_threshold=new,
+                        prob=self.jcbb_prob,
+                        dof=3,
+                    )
+                else:
+                    local = nearest_neighbor(d2, gate=gate, new_threshold=new)
+                assign = np.where(local >= 0, cand[np.clip(local, 0, None)], local)
+        fresh = np.flatnonzero(assign == NEW)
+        if fresh.size > 1:
+            keep = fresh[distinct_new3(mean4, z[fresh], R3, new)]
+            assign[np.setdiff1d(fresh, keep)] = DISCARD
+        return assign
+
+    def _finalize3(self) -> Trajectory:
+        """The smoothed full 3-D trajectory (see :meth:`slam.isam.ISAM2Slam.finalize`)."""
+        g = self._g
+        X = g.symbol_shorthand.X
+        self._flush()
+        values = self._isam.calculateEstimate()
+        if self.final_batch:
+            values = g.LevenbergMarquardtOptimizer(self._isam.getFactorsUnsafe(), values).optimize()
+        self._final = values
+        T = np.array([values.atPose3(X(i)).matrix() for i in range(self._k + 1)])
+        return Trajectory.from_matrices(np.array(self._t), T)
+
+
+def _skew(v) -> np.ndarray:
+    return np.array([[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]])
