@@ -16,11 +16,81 @@ from locmap.localization import Localizer, make_localizer, run_localizer
 from locmap.sensorlog import LandmarkObservations, SensorLog, SensorNoise
 from locmap.trajectory import Trajectory
 
-__all__ = ["LocalizerCheck", "check_localizer", "make_synthetic_log"]
+__all__ = [
+    "LocalizerCheck",
+    "check_localizer",
+    "make_synthetic_log",
+    "synthetic_loop_motion",
+    "synthetic_proprioception",
+]
 
 
 def _terrain_z(x, y):
     return 0.3 * np.sin(x / 6.0) * np.cos(y / 9.0)
+
+
+def synthetic_loop_motion(
+    n_steps: int, dt: float, speed_m_s: float, radius_m: float
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The synthetic logs' true planar motion: forward steps with a wobbling turn rate.
+
+    Returns
+    -------
+    omega : (N,) float64
+        Turn rate, rad/s.
+    u_true : (N, 3) float64
+        True increments ``dx, dy, dyaw`` in the previous base frame (row 0 zero).
+    poses : (N, 3) float64
+        ``x, y, yaw``, starting at ``(0, -radius_m, 0)``.
+    """
+    t = np.arange(n_steps) * dt
+    omega = speed_m_s / radius_m * (1.0 + 0.5 * np.sin(2 * np.pi * t / (n_steps * dt / 3)))
+    u_true = np.column_stack([np.full(n_steps, speed_m_s * dt), np.zeros(n_steps), omega * dt])
+    u_true[0] = 0.0
+    poses = np.zeros((n_steps, 3))
+    poses[0] = (0.0, -radius_m, 0.0)
+    for i in range(1, n_steps):
+        poses[i] = se2_compose(poses[i - 1], u_true[i])
+    return omega, u_true, poses
+
+
+def synthetic_proprioception(u_true, omega, roll, pitch, yaw, noise, gain: float, rng, dt: float):
+    """Noisy odometry, gyro and IMU readings of a synthetic log, drawn in a fixed order.
+
+    Parameters
+    ----------
+    u_true : (N, 3) float64
+        True odometry increments.
+    omega : (N,) float64
+        True turn rate, rad/s.
+    roll, pitch, yaw : (N,) float64
+        True attitude.
+    noise : SensorNoise
+    gain : float
+        1 for noisy readings, 0 for noiseless ones (the draws are made either way).
+    rng : np.random.Generator
+    dt : float
+
+    Returns
+    -------
+    odom : (N, 3) float64
+    gyro : (N, 3) float64
+    imu_rpy : (N, 3) float64
+    """
+    odom = u_true + gain * noise.odom_std(u_true) * rng.standard_normal(u_true.shape)
+    odom[0] = 0.0
+    yaw_rate = np.concatenate([[0.0], omega[1:]])
+    gyro = np.column_stack([np.zeros(len(omega)), np.zeros(len(omega)), yaw_rate])
+    gyro = gyro + gain * noise.gyro_rad_s * rng.standard_normal(gyro.shape)
+    n = len(omega)
+    imu_rpy = np.column_stack(
+        [
+            roll + gain * noise.imu_rp_rad * rng.standard_normal(n),
+            pitch + gain * noise.imu_rp_rad * rng.standard_normal(n),
+            wrap_angle(yaw[0] + np.cumsum(gyro[:, 2] * dt) - gyro[0, 2] * dt),
+        ]
+    )
+    return odom, gyro, imu_rpy
 
 
 def make_synthetic_log(
@@ -81,13 +151,7 @@ def make_synthetic_log(
     t = np.arange(n_steps) * dt
 
     # true motion: forward steps with a wobbling turn rate
-    omega = speed_m_s / radius_m * (1.0 + 0.5 * np.sin(2 * np.pi * t / (n_steps * dt / 3)))
-    u_true = np.column_stack([np.full(n_steps, speed_m_s * dt), np.zeros(n_steps), omega * dt])
-    u_true[0] = 0.0
-    poses = np.zeros((n_steps, 3))
-    poses[0] = (0.0, -radius_m, 0.0)
-    for i in range(1, n_steps):
-        poses[i] = se2_compose(poses[i - 1], u_true[i])
+    omega, u_true, poses = synthetic_loop_motion(n_steps, dt, speed_m_s, radius_m)
     x, y, yaw = poses.T
     z = _terrain_z(x, y)
     # attitude from the terrain slope, roll about the heading, pitch nose-up positive down-slope
@@ -97,19 +161,9 @@ def make_synthetic_log(
     roll = np.arctan(-gx * np.sin(yaw) + gy * np.cos(yaw))
     quat = quat_from_rpy(roll, pitch, yaw)
 
-    # odometry from the noise model
-    std = noise.odom_std(u_true)
-    odom = u_true + gain * std * rng.standard_normal(u_true.shape)
-    odom[0] = 0.0
-    yaw_rate = np.concatenate([[0.0], omega[1:]])
-    gyro = np.column_stack([np.zeros(n_steps), np.zeros(n_steps), yaw_rate])
-    gyro = gyro + gain * noise.gyro_rad_s * rng.standard_normal(gyro.shape)
-    imu_rpy = np.column_stack(
-        [
-            roll + gain * noise.imu_rp_rad * rng.standard_normal(n_steps),
-            pitch + gain * noise.imu_rp_rad * rng.standard_normal(n_steps),
-            wrap_angle(yaw[0] + np.cumsum(gyro[:, 2] * dt) - gyro[0, 2] * dt),
-        ]
+    # odometry from the noise model, gyro and IMU
+    odom, gyro, imu_rpy = synthetic_proprioception(
+        u_true, omega, roll, pitch, yaw, noise, gain, rng, dt
     )
 
     # landmarks

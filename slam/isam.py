@@ -268,20 +268,7 @@ class ISAM2Slam(Pose3Steps):
             if mode == "auto":
                 mode = "known" if np.all(ids >= 0) else "nn"
             if mode == "known":
-                if np.any(ids < 0):
-                    i = int(np.flatnonzero(ids < 0)[0])
-                    raise InputError(
-                        f"{self.name}: step {step.index}: landmark_id[{i}] = -1 but "
-                        "association='known' needs ids (use 'nn' or 'jcbb')"
-                    )
-                slots = []
-                for lid in ids.tolist():
-                    if lid not in self._slot:
-                        self._slot[lid] = len(self._ids)
-                        self._ids.append(lid)
-                        self._lm.append(np.full(2, np.nan))
-                    slots.append(self._slot[lid])
-                assign = np.array(slots, dtype=np.int64)
+                assign = self._known_slots(step, ids, dim=2)
             else:
                 assign = self._associate(z, pred, pred_cov, k, mode)
             new_pos = None

@@ -432,6 +432,10 @@ class Pose3Steps:
             mode = "known" if np.all(ids >= 0) else "nn"
         if mode != "known":
             return self._associate3(z, pose, k, mode)
+        return self._known_slots(step, ids, dim=3)
+
+    def _known_slots(self, step: LogStep, ids: np.ndarray, dim: int) -> np.ndarray:
+        """Landmark slots of known ids (a new id gets a new slot with a NaN position ``(dim,)``)."""
         if np.any(ids < 0):
             i = int(np.flatnonzero(ids < 0)[0])
             raise InputError(
@@ -443,7 +447,7 @@ class Pose3Steps:
             if lid not in self._slot:
                 self._slot[lid] = len(self._ids)
                 self._ids.append(lid)
-                self._lm.append(np.full(3, np.nan))
+                self._lm.append(np.full(dim, np.nan))
             slots.append(self._slot[lid])
         return np.array(slots, dtype=np.int64)
 

@@ -39,8 +39,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from locmap.geometry import quat_from_rpy, se2_compose, wrap_angle
+from locmap.geometry import quat_from_rpy, wrap_angle
 from locmap.sensorlog import LandmarkObservations, SensorLog, SensorNoise
+from locmap.testing import synthetic_loop_motion, synthetic_proprioception
 from slam.models3d import DEFAULT_Z_STD_PER_M
 
 __all__ = [
@@ -189,13 +190,7 @@ def terrain_loop_log(
     t = np.arange(n_steps) * dt
 
     # true planar motion (as make_synthetic_log), on the ground
-    omega = speed_m_s / radius_m * (1.0 + 0.5 * np.sin(2 * np.pi * t / (n_steps * dt / 3)))
-    u_true = np.column_stack([np.full(n_steps, speed_m_s * dt), np.zeros(n_steps), omega * dt])
-    u_true[0] = 0.0
-    poses = np.zeros((n_steps, 3))
-    poses[0] = (0.0, -radius_m, 0.0)
-    for i in range(1, n_steps):
-        poses[i] = se2_compose(poses[i - 1], u_true[i])
+    omega, u_true, poses = synthetic_loop_motion(n_steps, dt, speed_m_s, radius_m)
     x, y, yaw = poses.T
     z = terrain_height(x, y, relief_m)
     roll, pitch = surface_roll_pitch(x, y, yaw, relief_m)
@@ -205,17 +200,8 @@ def terrain_loop_log(
     quat = quat_from_rpy(roll, pitch, yaw)
 
     # odometry: the horizontal increment; IMU: attitude and integrated gyro yaw
-    odom = u_true + gain * noise.odom_std(u_true) * rng.standard_normal(u_true.shape)
-    odom[0] = 0.0
-    yaw_rate = np.concatenate([[0.0], omega[1:]])
-    gyro = np.column_stack([np.zeros(n_steps), np.zeros(n_steps), yaw_rate])
-    gyro = gyro + gain * noise.gyro_rad_s * rng.standard_normal(gyro.shape)
-    imu_rpy = np.column_stack(
-        [
-            roll + gain * noise.imu_rp_rad * rng.standard_normal(n_steps),
-            pitch + gain * noise.imu_rp_rad * rng.standard_normal(n_steps),
-            wrap_angle(yaw[0] + np.cumsum(gyro[:, 2] * dt) - gyro[0, 2] * dt),
-        ]
+    odom, gyro, imu_rpy = synthetic_proprioception(
+        u_true, omega, roll, pitch, yaw, noise, gain, rng, dt
     )
 
     # landmarks on / above the ground, seen in the levelled base frame
