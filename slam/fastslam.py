@@ -66,7 +66,14 @@ from slam.association import (
 from slam.ekf3d import step_elevations
 from slam.fastslam3d import HeightMode, PlanarMode, weighted_pose_stats
 from slam.models import check_step
-from slam.models3d import DEFAULT_Z_STD_PER_M
+
+#: Height process noise (m per metre driven) of the particle filters. Larger than the EKF's
+#: (:data:`slam.models3d.DEFAULT_Z_STD_PER_M`): the particles must spread in height over what
+#: the odometry-along-attitude model misses between landmark sightings, or the resampled set
+#: loses the true height for good (path degeneracy). Chosen on a validation log (lunar-small-v0,
+#: kinematic coverage run, seed 1; filter seeds 0 and 1): z RMSE of FastSLAM 2.0 0.13 m at
+#: 0.02, 0.07 at 0.035, 0.05 at 0.05, 0.06 at 0.1; FastSLAM 1.0 alike.
+PARTICLE_Z_STD_PER_M = 0.05
 
 __all__ = ["FastSLAM1", "FastSLAM2", "effective_sample_size", "systematic_resample"]
 
@@ -90,7 +97,7 @@ class _FastSLAM:
         new_threshold: float = DEFAULT_NEW_THRESHOLD,
         resample_threshold: float = 0.5,
         jcbb_prob: float = 0.95,
-        z_std_per_m: float = DEFAULT_Z_STD_PER_M,
+        z_std_per_m: float = PARTICLE_Z_STD_PER_M,
     ) -> None:
         self.noise = as_noise(noise)
         if isinstance(n_particles, bool) or not isinstance(n_particles, (int, np.integer)):
@@ -483,7 +490,8 @@ class FastSLAM1(_FastSLAM):
         Confidence of JCBB's joint gate.
     z_std_per_m : float
         Height process noise (m per metre driven) of the height mode: what the odometry
-        along the IMU attitude misses (:func:`slam.ekf3d.height_process_var`).
+        along the IMU attitude misses (:func:`slam.ekf3d.height_process_var`); default
+        :data:`PARTICLE_Z_STD_PER_M`.
 
     Notes
     -----
