@@ -329,35 +329,42 @@ def gaussian_innovations(mean, cov, z, R):
     return nu, S, mahalanobis_sq(nu, S[None])
 
 
-def gaussian_joint_nis(mean, cov, R, nu):
+def gaussian_joint_nis(mean, cov, R, nu, *, model=None, pose_dim: int = 3, lm_dim: int = 2):
     """The ``joint_nis`` callback of :func:`jcbb` for a Gaussian state.
 
     Parameters
     ----------
     mean, cov, R
         As for :func:`gaussian_innovations`.
-    nu : (m, K, 2) ndarray
-        Its innovations.
+    nu : (m, K, d) ndarray
+        Its innovations (``d = lm_dim``: one measurement component per landmark coordinate).
+    model : callable, optional
+        ``model(pose, landmarks) -> (z, H_pose, H_lm)``; :func:`slam.models.observation_model`
+        by default (the 3-D filters pass :func:`slam.models3d.observation_model3`).
+    pose_dim, lm_dim : int
+        The pose block at the front of the state and the size of each landmark after it.
     """
+    model = observation_model if model is None else model
     x = np.asarray(mean, dtype=float)
     P = np.asarray(cov)
     R = np.asarray(R, dtype=float)
+    p, d = pose_dim, lm_dim
 
     def joint_nis(obs: np.ndarray, lms: np.ndarray) -> float:
-        cols = [0, 1, 2]
+        cols = list(range(p))
         where = {}
         for j in np.unique(lms).tolist():
             where[j] = len(cols)
-            cols += [3 + 2 * j, 4 + 2 * j]
+            cols += [p + d * j + k for k in range(d)]
         cols = np.array(cols)
         n = obs.size
-        H = np.zeros((2 * n, cols.size))
-        v = np.empty(2 * n)
-        _, Hx, Hl = observation_model(x[:3], x[3:].reshape(-1, 2)[lms])
+        H = np.zeros((d * n, cols.size))
+        v = np.empty(d * n)
+        _, Hx, Hl = model(x[:p], x[p:].reshape(-1, d)[lms])
         for r, (i, j) in enumerate(zip(obs.tolist(), lms.tolist())):
-            H[2 * r : 2 * r + 2, :3] = Hx[r]
-            H[2 * r : 2 * r + 2, where[j] : where[j] + 2] = Hl[r]
-            v[2 * r : 2 * r + 2] = nu[i, j]
+            H[d * r : d * r + d, :p] = Hx[r]
+            H[d * r : d * r + d, where[j] : where[j] + d] = Hl[r]
+            v[d * r : d * r + d] = nu[i, j]
         S = H @ P[np.ix_(cols, cols)] @ H.T + np.kron(np.eye(n), R)
         return float(v @ np.linalg.solve(S, v))
 

@@ -25,6 +25,7 @@ from locmap.errors import InputError
 from locmap.geometry import wrap_angle
 from locmap.localization import LogStep
 from locmap.sensorlog import SensorNoise
+from slam.association import gaussian_joint_nis
 from slam.models3d import inverse_observation3, observation_model3
 
 __all__ = [
@@ -137,6 +138,9 @@ def innovations3(mean, cov, z, R):
 def joint_nis3(mean, cov, R, nu):
     """The ``joint_nis`` callback of :func:`slam.association.jcbb` for a 3-D state.
 
+    :func:`slam.association.gaussian_joint_nis` with the 3-D observation model, a pose
+    ``x, y, z, yaw`` and landmarks ``x, y, z``.
+
     Parameters
     ----------
     mean, cov, R
@@ -144,29 +148,7 @@ def joint_nis3(mean, cov, R, nu):
     nu : (m, K, 3) ndarray
         Its innovations.
     """
-    x = np.asarray(mean, dtype=float)
-    P = np.asarray(cov)
-    R = np.asarray(R, dtype=float)
-
-    def joint_nis(obs: np.ndarray, lms: np.ndarray) -> float:
-        cols = [0, 1, 2, 3]
-        where = {}
-        for j in np.unique(lms).tolist():
-            where[j] = len(cols)
-            cols += [4 + 3 * j, 5 + 3 * j, 6 + 3 * j]
-        cols = np.array(cols)
-        n = obs.size
-        H = np.zeros((3 * n, cols.size))
-        v = np.empty(3 * n)
-        _, Hx, Hl = observation_model3(x[:4], x[4:].reshape(-1, 3)[lms])
-        for r, (i, j) in enumerate(zip(obs.tolist(), lms.tolist())):
-            H[3 * r : 3 * r + 3, :4] = Hx[r]
-            H[3 * r : 3 * r + 3, where[j] : where[j] + 3] = Hl[r]
-            v[3 * r : 3 * r + 3] = nu[i, j]
-        S = H @ P[np.ix_(cols, cols)] @ H.T + np.kron(np.eye(n), R)
-        return float(v @ np.linalg.solve(S, v))
-
-    return joint_nis
+    return gaussian_joint_nis(mean, cov, R, nu, model=observation_model3, pose_dim=4, lm_dim=3)
 
 
 def distinct_new3(pose, z, R, threshold: float) -> np.ndarray:
