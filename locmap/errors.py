@@ -15,6 +15,7 @@ __all__ = [
     "InputError",
     "LocmapError",
     "NotAvailableError",
+    "OutputPathError",
     "UnknownNameError",
 ]
 
@@ -90,3 +91,31 @@ class InputError(LocmapError, ValueError):
 
 class NotAvailableError(LocmapError, RuntimeError):
     """A feature exists in the interface but its package is not built or installed."""
+
+
+class OutputPathError(LocmapError, ValueError):
+    """An output path cannot be written: a folder, a special file, an input, read-only, ...
+
+    Parameters
+    ----------
+    message : str
+        What is wrong with it.
+    path : str or os.PathLike
+        The path as the user gave it.
+    option : str, optional
+        The option or field that named it (``--out``).
+    """
+
+    def __init__(self, message: str, *, path: str | os.PathLike, option: str | None = None):
+        self.message = message
+        self.path = os.fspath(path)
+        self.option = option
+        where = f"{option} {self.path}" if option else self.path
+        super().__init__(f"{where}: {message}")
+
+    def __reduce__(self):
+        return (_rebuild_output_error, (self.message, self.path, self.option))
+
+
+def _rebuild_output_error(message, path, option):
+    return OutputPathError(message, path=path, option=option)

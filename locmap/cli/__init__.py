@@ -11,6 +11,7 @@ import json
 import sys
 from collections.abc import Sequence
 
+from locmap.arguments import OneLineArgumentParser, install_sigterm_handler, positive_float, seed
 from locmap.errors import LocmapError, NotAvailableError
 
 __all__ = ["build_parser", "main"]
@@ -75,29 +76,32 @@ def _cmd_localizers(args: argparse.Namespace) -> int:
 
 
 def _cmd_localize(args: argparse.Namespace) -> int:
+    from locmap.config import parse_params
     from locmap.localization import make_localizer, run_localizer
     from locmap.metrics import ate
+    from locmap.outputs import StagedOutputs, check_output_file
     from locmap.sensorlog import read_sensorlog
     from locmap.trajectory import read_tum, write_tum
 
+    inputs = {"--log": args.log, "--reference": args.reference}
+    check_output_file(args.out, option="--out", inputs=inputs)
+    if args.cov_out:
+        check_output_file(args.cov_out, option="--cov-out", inputs={**inputs, "--out": args.out})
     log = read_sensorlog(args.log, frames=False)
     # read the reference before any work, so that a bad file fails fast and writes nothing
     reference = read_tum(args.reference) if args.reference else log.truth_trajectory()
-    from locmap.config import parse_params
-
     params = parse_params(args.param)
     localizer = make_localizer(args.localizer, log=log, **params)
     traj, covs = run_localizer(log, localizer, seed=args.seed)
+    result = ate(traj, reference, max_dt=args.max_dt)  # scoring may fail: before any write
     header = f"locmap localize --localizer {args.localizer} --log {args.log} seed={args.seed}"
-    out = write_tum(args.out, traj, header=header)
-    if args.cov_out:
-        import numpy as np
+    with StagedOutputs() as outputs:
+        write_tum(outputs.file(args.out), traj, header=header)
+        if args.cov_out:
+            import numpy as np
 
-        from locmap._io import atomic_path
-
-        with atomic_path(args.cov_out, suffix=".npy") as tmp:
-            np.save(tmp, covs, allow_pickle=False)
-    result = ate(traj, reference, max_dt=args.max_dt)
+            np.save(outputs.file(args.cov_out, suffix=".npy"), covs, allow_pickle=False)
+    out = args.out
     summary = {
         "localizer": args.localizer,
         "steps": len(traj),
@@ -196,7 +200,7 @@ def _add_synthetic_simulate(sub) -> None:
     )
     p.add_argument("--world", required=True, help="world id, e.g. synthetic-loop")
     p.add_argument("--out", required=True, help="SensorLog HDF5 file to write")
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--seed", type=seed, default=0)
     p.add_argument("--steps", type=int, default=600, help="number of steps (synthetic world)")
     p.set_defaults(func=_cmd_simulate)
 
@@ -258,7 +262,7 @@ def build_parser() -> argparse.ArgumentParser:
     """The argument parser of the ``locmap`` command."""
     from locmap import __version__
 
-    parser = argparse.ArgumentParser(
+    parser = OneLineArgumentParser(
         prog="locmap",
         description="Localization error -> map error -> traversability: a research framework.",
     )
@@ -295,11 +299,14 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--localizer", required=True, help="registered name (see `locmap localizers`)")
     p.add_argument("--out", required=True, help="TUM trajectory to write")
     p.add_argument("--param", action="append", metavar="KEY=VALUE", help="localizer parameter")
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--seed", type=seed, default=0, help="seed in [0, 2**32 - 1] (0)")
     p.add_argument("--cov-out", help="also write the (N, 3, 3) covariances as .npy")
     p.add_argument("--reference", help="TUM trajectory to score against (default: the log's truth)")
     p.add_argument(
-        "--max-dt", type=float, default=0.01, help="timestamp matching tolerance in s (0.01)"
+        "--max-dt",
+        type=positive_float,
+        default=0.01,
+        help="timestamp matching tolerance in s (0.01)",
     )
     p.add_argument("--json", action="store_true", help="print the summary as JSON")
     p.set_defaults(func=_cmd_localize)
@@ -317,6 +324,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``locmap`` console script; returns the exit code."""
     parser = build_parser()
     args = parser.parse_args(argv)
+    install_sigterm_handler()
     try:
         return int(args.func(args) or 0)
     except LocmapError as exc:

@@ -1,0 +1,7 @@
+"""Output cases of the bench commands (see cases.py)."""
+
+from __future__ import annotations
+
+from .cases import Case
+
+CASES: list[Case] = []
