@@ -4,7 +4,7 @@ VENV   := .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
 
-.PHONY: demo test test-fast lint format bench coverage clean venv
+.PHONY: demo test test-fast lint format bench coverage clean venv docs-tables
 
 venv: $(STAMP)
 
@@ -39,6 +39,12 @@ format: $(STAMP)
 # every registered benchmark (`locmap bench WHAT` runs one), one JSON object a line
 bench: $(STAMP)
 	$(VENV)/bin/locmap bench all
+
+# the demo (cached stages are reused), then README's and docs/experiments.md's demo tables
+# rewritten from its results/study-demo/table.csv: published numbers are what the code prints
+docs-tables: $(STAMP)
+	$(VENV)/bin/locmap demo
+	$(PY) -m locmap.study.publish --results results/study-demo README.md docs/experiments.md
 
 clean:
 	rm -rf $(VENV) results .pytest_cache
