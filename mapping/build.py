@@ -27,21 +27,106 @@ from locmap.trajectory import Trajectory
 from mapping.builder import HeightMapBuilder, check_backend
 from mapping.cloud import check_intrinsics, check_transform
 from mapping.fill import fill_height_map
-from mapping.grid import R200_DEPTH_SIGMA, check_bounds
+from mapping.grid import R200_DEPTH_SIGMA, check_bounds, grid_shape
 from mapping.poses import auto_bounds, frame_poses, lift_trajectory
 from mapping.terrain import TerrainHeight, apply_height_corrections
 
-__all__ = ["MapBuild", "MapConfig", "build_height_map", "build_map"]
+__all__ = [
+    "MAX_MAP_CELLS",
+    "MIN_RESOLUTION",
+    "MapBuild",
+    "MapConfig",
+    "build_height_map",
+    "build_map",
+    "check_map_size",
+]
+
+
+#: The finest map resolution, metres: below a millimetre no depth camera resolves anything.
+MIN_RESOLUTION = 1e-3
+
+#: The most cells a map may have (2**28: 1 GiB per float32 layer, several layers per map).
+MAX_MAP_CELLS = 2**28
+
+_CHOICES = {
+    "height": ("weighted", "max", "min"),
+    "surface": ("top", "center"),
+    "engine": ("open3d", "numpy"),
+    "lift": ("auto", "always", "never"),
+    "terrain_height": ("auto", "always", "never"),
+    "terrain_fit": ("plane", "offset"),
+}
+
+
+def _number(name: str, value, *, low: float | None = None, open_low: bool = False) -> float:
+    """``value`` as a finite float (``>= low``, or ``> low`` with ``open_low``), or ConfigError."""
+    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
+        raise ConfigError(f"{name}: expected a number, got {value!r}")
+    v = float(value)
+    if not math.isfinite(v):
+        raise ConfigError(f"{name}: expected a finite number, got {value!r}")
+    if low is not None and (v <= low if open_low else v < low):
+        raise ConfigError(f"{name}: must be {'>' if open_low else '>='} {low:g}, got {value!r}")
+    return v
+
+
+def _integer(name: str, value, *, low: int) -> int:
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
+        raise ConfigError(f"{name}: expected an integer >= {low}, got {value!r}")
+    if value < low:
+        raise ConfigError(f"{name}: must be >= {low}, got {value!r}")
+    return int(value)
+
+
+def _pair(name: str, value) -> tuple[float, float]:
+    if isinstance(value, (str, bytes)) or not hasattr(value, "__len__") or len(value) != 2:
+        raise ConfigError(f"{name}: expected (min, max), got {value!r}")
+    return _number(f"{name}[0]", value[0]), _number(f"{name}[1]", value[1])
+
+
+def check_map_size(bounds, resolution: float, *, name: str = "resolution") -> tuple[int, int]:
+    """(rows, cols) of the map over ``bounds`` at ``resolution``, if it is not too large.
+
+    Parameters
+    ----------
+    bounds : (x_min, x_max, y_min, y_max)
+    resolution : float
+        Cell size in metres.
+    name : str
+        What the resolution is called in the message (``--resolution`` in the CLI).
+
+    Raises
+    ------
+    ConfigError
+        The map would have more than :data:`MAX_MAP_CELLS` cells; the message gives the
+        count (checked before anything is allocated).
+    """
+    try:
+        rows, cols = grid_shape(bounds, resolution)
+    except InputError as exc:
+        raise ConfigError(str(exc)) from None
+    if rows * cols > MAX_MAP_CELLS:
+        x0, x1, y0, y1 = (float(b) for b in bounds)
+        raise ConfigError(
+            f"{name}: {resolution:g} m over {x1 - x0:g} x {y1 - y0:g} m needs {rows * cols} "
+            f"cells ({rows} x {cols}, at most {MAX_MAP_CELLS}); choose a coarser resolution "
+            "or smaller bounds"
+        )
+    return rows, cols
 
 
 @dataclass(frozen=True)
 class MapConfig:
     """How a map is built (TOML-friendly; see :func:`locmap.config.from_dict`).
 
+    Every field is checked when the config is made (a :class:`~locmap.errors.ConfigError`
+    naming the field): numbers finite and in range, choices among their values.
+
     Parameters
     ----------
     resolution : float
-        Cell size of the height map, metres.
+        Cell size of the height map, metres (at least :data:`MIN_RESOLUTION`; with
+        ``bounds``, at most :data:`MAX_MAP_CELLS` cells).
     backend : str
         A registered map backend (:data:`~mapping.backends.MAP_BACKENDS`: ``"grid"``,
         ``"octree"``).
@@ -138,36 +223,59 @@ class MapConfig:
     terrain_fit: Literal["plane", "offset"] = "plane"
 
     def __post_init__(self) -> None:
-        if not (isinstance(self.resolution, (int, float)) and self.resolution > 0):
-            raise ConfigError(f"resolution: must be > 0, got {self.resolution!r}")
+        # every field is checked here, with its name, so that no bad value reaches numpy or
+        # Open3D (a negative neighbour count is an Open3D TypeError, a NaN margin a NaN map)
+        res = _number("resolution", self.resolution, low=MIN_RESOLUTION)
         check_backend(self.backend, ConfigError)
         if self.bounds is not None:
             try:
                 check_bounds(self.bounds)
             except InputError as exc:
                 raise ConfigError(str(exc)) from None
-        if not 0 <= self.min_depth < self.max_depth:
+            check_map_size(self.bounds, res)
+        _number("margin", self.margin, low=0.0)
+        z_lo, z_hi = _pair("z_range", self.z_range)
+        if not z_lo < z_hi:
+            raise ConfigError(f"z_range: need min < max, got {self.z_range!r}")
+        lo = _number("min_depth", self.min_depth, low=0.0)
+        hi = _number("max_depth", self.max_depth, low=0.0)
+        if not lo < hi:
             raise ConfigError(
                 f"min_depth, max_depth: need 0 <= min < max, got {self.min_depth}, {self.max_depth}"
             )
-        for name in ("pixel_stride", "frame_stride"):
-            if getattr(self, name) < 1:
-                raise ConfigError(f"{name}: must be >= 1, got {getattr(self, name)}")
-        if self.margin < 0 or self.max_dt < 0:
-            raise ConfigError("margin and max_dt must be >= 0")
-        if self.terrain_height not in ("auto", "always", "never"):
-            raise ConfigError(
-                f"terrain_height: expected 'auto', 'always' or 'never', got {self.terrain_height!r}"
-            )
-        if not (isinstance(self.terrain_radius_m, (int, float)) and self.terrain_radius_m > 0):
-            raise ConfigError(f"terrain_radius_m: must be > 0, got {self.terrain_radius_m!r}")
-        if self.terrain_fit not in ("plane", "offset"):
-            raise ConfigError(
-                f"terrain_fit: expected 'plane' or 'offset', got {self.terrain_fit!r}"
-            )
+        for name in ("pixel_stride", "frame_stride", "free_ray_step"):
+            _integer(name, getattr(self, name), low=1)
         for name in ("terrain_min_points", "terrain_pixel_stride"):
-            if getattr(self, name) < 1:
-                raise ConfigError(f"{name}: must be >= 1, got {getattr(self, name)}")
+            _integer(name, getattr(self, name), low=1)
+        _integer("prune_levels", self.prune_levels, low=0)
+        if self.voxel_down is not None:
+            _number("voxel_down", self.voxel_down, low=0.0, open_low=True)
+        if self.outlier_neighbors is not None:
+            _integer("outlier_neighbors", self.outlier_neighbors, low=1)
+        _number("outlier_std", self.outlier_std, low=0.0, open_low=True)
+        if self.depth_sigma is not None:
+            sigma = self.depth_sigma
+            if isinstance(sigma, (str, bytes)) or len(tuple(sigma)) != 3:
+                raise ConfigError(f"depth_sigma: expected (a, b, c) or None, got {sigma!r}")
+            for label, v in zip(("a", "b"), tuple(sigma)[:2], strict=True):
+                _number(f"depth_sigma.{label}", v, low=0.0)
+            _number("depth_sigma.c", tuple(sigma)[2])
+        _number("min_variance", self.min_variance, low=0.0, open_low=True)
+        _number("max_slope", self.max_slope, low=0.0)
+        _number("voxel_size", self.voxel_size, low=0.0, open_low=True)
+        if self.free_band is not None:
+            _number("free_band", self.free_band, low=0.0, open_low=True)
+        _number("memory_budget_mb", self.memory_budget_mb, low=0.0, open_low=True)
+        if not isinstance(self.fill, bool):
+            raise ConfigError(f"fill: expected true or false, got {self.fill!r}")
+        if self.fill_max_iterations is not None:
+            _integer("fill_max_iterations", self.fill_max_iterations, low=0)
+        _number("max_dt", self.max_dt, low=0.0)
+        _number("terrain_radius_m", self.terrain_radius_m, low=0.0, open_low=True)
+        for name, choices in _CHOICES.items():
+            if getattr(self, name) not in choices:
+                allowed = ", ".join(repr(c) for c in choices)
+                raise ConfigError(f"{name}: expected one of {allowed}, got {getattr(self, name)!r}")
 
     def builder_options(self) -> dict:
         """The keyword arguments of :class:`HeightMapBuilder` this config sets."""
@@ -263,6 +371,7 @@ def build_map(
             "(does the trajectory belong to this log?)"
         )
     bounds = config.bounds if config.bounds is not None else auto_bounds(log, T_wb[use], config)
+    check_map_size(bounds, config.resolution)  # before a (too) large grid is allocated
     builder = HeightMapBuilder.from_config(bounds, config)
     frames = np.flatnonzero(use)
     lifted = traj is not trajectory

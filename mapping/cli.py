@@ -1,12 +1,18 @@
 """``locmap map`` and ``locmap bench mapping`` (the CLI provider of the mapping stack).
 
-Cheap to import: everything heavy is imported inside the handlers.
+Cheap to import: everything heavy is imported inside the handlers. ``locmap map`` checks
+its outputs before any work, reads and checks every input (the truth, the covariances)
+before the map is built, scores the map, and only then writes the map and its PNG together
+(:class:`~locmap.outputs.StagedOutputs`): a failing run leaves old outputs as they were.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import os
+
+from locmap.arguments import finite_float, positive_float, seed
 
 __all__ = ["configure_bench_mapping", "configure_map"]
 
@@ -25,17 +31,17 @@ def configure_map(parser: argparse.ArgumentParser):
     src.add_argument("--localizer", help="registered localizer (see `locmap localizers`)")
     src.add_argument("--traj", "--trajectory", dest="traj", help="TUM trajectory of the base")
     parser.add_argument("--param", action="append", metavar="KEY=VALUE", help="localizer param")
-    parser.add_argument("--seed", type=int, default=0, help="localizer seed (0)")
+    parser.add_argument("--seed", type=seed, default=0, help="localizer seed in [0, 2**32 - 1] (0)")
     parser.add_argument("--cov", help="(N, 3, 3) .npy covariances of the --traj poses")
     parser.add_argument("--config", help="TOML file of MapConfig fields")
     parser.add_argument(
         "--set", action="append", metavar="KEY=VALUE", help="MapConfig field, e.g. voxel_size=0.02"
     )
-    parser.add_argument("--resolution", type=float, help="cell size in metres (0.05)")
+    parser.add_argument("--resolution", type=positive_float, help="cell size in metres (0.05)")
     parser.add_argument("--backend", choices=("grid", "octree"), help="grid (default) or octree")
     parser.add_argument(
         "--bounds",
-        type=float,
+        type=finite_float,
         nargs=4,
         metavar=("XMIN", "XMAX", "YMIN", "YMAX"),
         help="map area (default: the truth's extent, else the cameras' reach)",
@@ -43,7 +49,11 @@ def configure_map(parser: argparse.ArgumentParser):
     parser.add_argument("--no-fill", action="store_true", help="do not fill holes")
     parser.add_argument("--out", required=True, help="height map .npz to write")
     parser.add_argument("--png", help="also write a colour PNG of the map")
-    parser.add_argument("--truth", help="truth height map .npz: print the map error against it")
+    parser.add_argument(
+        "--truth",
+        help="truth height map .npz (locmap truth), or a world id / world .toml whose truth "
+        "to use: print the map error against it",
+    )
     parser.add_argument("--json", action="store_true", help="print the summary as JSON")
     return _cmd_map
 
@@ -70,6 +80,7 @@ def _load_config(args: argparse.Namespace):
 
 
 def _read_covariances(path: str, n: int):
+    """The ``(n, 3, 3)`` pose covariances of ``--cov``: finite, symmetric, PSD; else one line."""
     import numpy as np
 
     from locmap._io import load_numpy
@@ -79,26 +90,111 @@ def _read_covariances(path: str, n: int):
     if not isinstance(covs, np.ndarray) or covs.shape != (n, 3, 3):
         shape = getattr(covs, "shape", None)
         raise DatasetFormatError(f"expected shape ({n}, 3, 3), got {shape}", path=path)
+    if not (np.issubdtype(covs.dtype, np.floating) or np.issubdtype(covs.dtype, np.integer)):
+        raise DatasetFormatError(f"expected a float array, got dtype {covs.dtype}", path=path)
+    covs = covs.astype(np.float64)
+
+    def refuse(mask, what: str) -> None:
+        bad = np.flatnonzero(mask)
+        if bad.size:
+            more = f" (and {bad.size - 1} more poses)" if bad.size > 1 else ""
+            raise DatasetFormatError(what + more, path=path, field=f"pose {bad[0]}")
+
+    refuse(~np.isfinite(covs).all(axis=(1, 2)), "covariance is not finite (NaN or inf)")
+    diag = np.diagonal(covs, axis1=1, axis2=2)
+    negative = (diag < 0).any(axis=1)
+    if negative.any():
+        i = int(np.argmax(negative))
+        k = int(np.argmax(diag[i] < 0))
+        refuse(negative, f"negative variance {diag[i, k]:g} at [{k}, {k}] (x, y, yaw)")
+    scale = np.abs(covs).max(axis=(1, 2)) + 1e-300
+    refuse(
+        np.abs(covs - covs.transpose(0, 2, 1)).max(axis=(1, 2)) > 1e-9 * scale,
+        "covariance is not symmetric",
+    )
+    low = np.linalg.eigvalsh(covs)[:, 0]
+    refuse(low < -1e-9 * scale, "covariance is not positive semi-definite (an eigenvalue < 0)")
     return covs
 
 
-def _cmd_map(args: argparse.Namespace) -> int:
-    from locmap.config import parse_params
-    from locmap.errors import InputError
+def _truth_file(truth: str | None) -> str | None:
+    """``--truth`` when it names a truth map file (not a world file), else None."""
+    if truth and os.path.exists(truth) and not truth.endswith(".toml"):
+        return truth
+    return None
+
+
+def _read_truth(truth: str):
+    """The truth map of ``--truth``: a HeightMap .npz, or a world id / world TOML file.
+
+    Raises
+    ------
+    DatasetFormatError
+        A truth file that is not a map, or one without a single known (not NaN) height.
+    UnknownNameError
+        Neither an existing file nor a world.
+    """
+    import numpy as np
+
+    from locmap.errors import DatasetFormatError, UnknownNameError
     from locmap.heightmap import HeightMap
+
+    if _truth_file(truth) is not None or truth.endswith(".npz"):
+        hm = HeightMap.load(truth)  # a missing .npz: "no such file"
+        if not np.isfinite(hm.z).any():
+            raise DatasetFormatError(
+                "the truth map holds no known height (every cell is NaN); nothing to score "
+                "the map against",
+                path=truth,
+                field="z",
+            )
+        return hm
+    from locmap.sim.cli import world_truth_map
+
+    try:
+        return world_truth_map(truth)
+    except UnknownNameError as exc:
+        raise UnknownNameError(
+            f"--truth {truth}: neither a truth map file nor a world ({exc})"
+        ) from None
+
+
+def _error_dict(err) -> dict:
+    """A MapError for JSON: no NaN (no cell compared: the statistics are null)."""
+    out = err.as_dict()
+    if err.n_cells == 0:
+        out.update(rmse=None, bias=None, p95_abs=None, max_abs=None)
+    return out
+
+
+def _cmd_map(args: argparse.Namespace) -> int:
+    from locmap.config import parse_params, replace
+    from locmap.errors import InputError
     from locmap.localization import make_localizer, run_localizer
+    from locmap.outputs import StagedOutputs, check_output_file
     from locmap.sensorlog import read_sensorlog
     from locmap.trajectory import read_tum
     from mapping.build import build_map
     from mapping.metrics import map_error
 
+    # the outputs first: a bad path is one line before any input is read or work is done
+    inputs = {
+        "--log": args.log,
+        "--traj": args.traj,
+        "--cov": args.cov,
+        "--config": args.config,
+        "--truth": _truth_file(args.truth),
+    }
+    check_output_file(args.out, option="--out", inputs=inputs)
+    if args.png:
+        check_output_file(args.png, option="--png", inputs={**inputs, "--out": args.out})
     cfg = _load_config(args)
+    if args.cov and not args.traj:
+        raise InputError("--cov goes with --traj (a localizer gives its own covariances)")
     # read everything that can be wrong before any long work, so a bad file fails fast
-    truth = HeightMap.load(args.truth) if args.truth else None
+    truth = _read_truth(args.truth) if args.truth else None
     if truth is not None and cfg.bounds is None:
-        from locmap.config import replace
-
-        cfg = replace(cfg, bounds=list(truth.extent))
+        cfg = replace(cfg, bounds=list(truth.extent))  # MapConfig checks the cell count
     log = read_sensorlog(args.log)
     if log.frames is None or len(log.frames) == 0:
         raise InputError(f"{args.log}: the log has no depth frames (/frames); nothing to map")
@@ -109,17 +205,23 @@ def _cmd_map(args: argparse.Namespace) -> int:
             covs = _read_covariances(args.cov, len(traj))
         source = args.traj
     else:
-        if args.cov:
-            raise InputError("--cov goes with --traj (a localizer gives its own covariances)")
         localizer = make_localizer(args.localizer, log=log, **parse_params(args.param))
         traj, covs = run_localizer(log, localizer, seed=args.seed)
         source = args.localizer
     result = build_map(log, traj, cfg, covariances=covs)
     hm = result.height_map
-    hm.save(args.out)
-    if args.png:
-        hm.save_png(args.png, mode="color", title=f"{source} ({cfg.backend}, {cfg.resolution} m)")
     st = result.stats
+    error = measured = None
+    if truth is not None:  # scoring may fail: before anything is written
+        error = map_error(hm, truth)
+        measured = map_error(hm, truth, include_filled=False)
+        if error.n_cells == 0:
+            x0, x1, y0, y1 = st["bounds"]
+            raise InputError(
+                f"--truth {args.truth}: no cell of the map ({x0:g}..{x1:g} x {y0:g}..{y1:g} m) "
+                "is known where the truth is; nothing to score (does the truth belong to "
+                "this log's world?)"
+            )
     summary = {
         "out": args.out,
         "source": source,
@@ -145,8 +247,16 @@ def _cmd_map(args: argparse.Namespace) -> int:
         "seconds": st["total_s"],
     }
     if truth is not None:
-        summary["error"] = map_error(hm, truth).as_dict()
-        summary["error_measured"] = map_error(hm, truth, include_filled=False).as_dict()
+        summary["error"] = _error_dict(error)
+        summary["error_measured"] = _error_dict(measured)
+    with StagedOutputs() as outputs:  # the map and its PNG, or neither
+        hm.save(outputs.file(args.out))
+        if args.png:
+            hm.save_png(
+                outputs.file(args.png),
+                mode="color",
+                title=f"{source} ({cfg.backend}, {cfg.resolution} m)",
+            )
     if args.json:
         print(json.dumps(summary))
         return 0
@@ -168,10 +278,15 @@ def _cmd_map(args: argparse.Namespace) -> int:
         how += f", terrain-relative ({st['terrain_frames_registered']} frames registered)"
     print(f"  heights {how}: RMSE {summary['z_rmse_m']:.4f} m against the log's truth")
     if truth is not None:
-        e, m = summary["error"], summary["error_measured"]
+        e = error
+        only = (
+            f"measured cells only: RMSE {measured.rmse:.4f} m"
+            if measured.n_cells
+            else "no measured cell: every compared cell was filled"
+        )
         print(
-            f"  error vs {args.truth}: RMSE {e['rmse']:.4f} m, bias {e['bias']:+.4f} m, "
-            f"p95 {e['p95_abs']:.4f} m (measured cells only: RMSE {m['rmse']:.4f} m)"
+            f"  error vs {args.truth}: RMSE {e.rmse:.4f} m, bias {e.bias:+.4f} m, "
+            f"p95 {e.p95_abs:.4f} m ({only})"
         )
     else:
         print("  no --truth given: map error not computed")

@@ -24,6 +24,7 @@ __all__ = ["build_parser", "main"]
 _PROVIDED = {
     "worlds": ("locmap.sim.cli", "the pybullet simulation (locmap.sim)"),
     "simulate": ("locmap.sim.cli", "the pybullet simulation (locmap.sim)"),
+    "truth": ("locmap.sim.cli", "the pybullet simulation's terrain (locmap.sim)"),
     "map": ("mapping.cli", "the mapping stack (mapping)"),
     "collect": (
         "traversability.data.cli",

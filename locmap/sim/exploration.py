@@ -32,7 +32,7 @@ from locmap.sim.depth_camera import (
     depth_to_mm,
 )
 from locmap.sim.drive import drive_route
-from locmap.sim.explore_config import ExploreConfig
+from locmap.sim.explore_config import EXECUTION_ONLY, ExploreConfig
 from locmap.sim.pursuit import PurePursuit
 from locmap.sim.radio import RadioModel
 from locmap.sim.registry import WorldSpec
@@ -311,7 +311,8 @@ def simulate_sensors(
     config = {
         "generator": "locmap.sim.explore",
         "world": to_dict(terrain.spec),
-        "explore": to_dict(cfg),
+        # only what shapes the log: how many processes rendered it must not change its bytes
+        "explore": {k: v for k, v in to_dict(cfg).items() if k not in EXECUTION_ONLY},
         "rover": params.to_dict(),
         "landmark_kind": terrain.landmark_kind,
     }

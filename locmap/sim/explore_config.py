@@ -17,6 +17,7 @@ from locmap.sim.registry import _non_negative, _positive
 from locmap.sim.sensors import SensorsConfig
 
 __all__ = [
+    "EXECUTION_ONLY",
     "ExploreConfig",
     "StuckConfig",
     "SurveyConfig",
@@ -26,6 +27,11 @@ __all__ = [
 ]
 
 _PRESETS = Path(__file__).resolve().parent / "presets"
+
+#: ExploreConfig fields that say how a run executes, not what it records (the frames are
+#: the same for any number of workers; the memory limit only refuses a run): a SensorLog
+#: does not store them, so that its bytes do not depend on them.
+EXECUTION_ONLY = ("workers", "max_frame_memory_gb")
 
 
 @dataclass(frozen=True)
@@ -181,6 +187,9 @@ class ExploreConfig:
             not isinstance(self.max_lanes, int) or self.max_lanes < 1
         ):
             raise ConfigError(f"max_lanes: must be an int >= 1, got {self.max_lanes!r}")
+        if isinstance(self.workers, bool) or not isinstance(self.workers, int) or self.workers < 1:
+            raise ConfigError(f"workers: must be an int >= 1, got {self.workers!r}")
+        _positive("explore", max_frame_memory_gb=self.max_frame_memory_gb)
 
 
 def available_explore_presets() -> list[str]:
