@@ -5,22 +5,133 @@
 resumable collection directory (:mod:`traversability.data.shards`), and
 :func:`strips_from_trials` cuts every trial's strip from any height map, with the trial's
 label, into a :class:`~traversability.data.dataset.StripDataset`.
+
+A collection of a world that is not registered (a ``.toml`` world file, or a file that
+reuses a registered id with other fields) records the whole world spec in its config
+(``config["world"]``), so that :func:`trials_world` can rebuild the world later
+(``locmap strips --truth``, ``locmap repeat``) without the file.
 """
 
 from __future__ import annotations
 
+import json
 import os
 from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
 
-from locmap.errors import InputError
+from locmap.errors import ConfigError, InputError, UnknownNameError
 from traversability.data.plan import TrialSpec
 from traversability.data.trials import TrialParams, TrialRunner
 from traversability.data.trialset import TrialSet
 
+# trials_world and world_record are public too; they join __all__ once the package
+# re-exports them (traversability/__init__.py and traversability/data/__init__.py)
 __all__ = ["collect_world", "plan_world", "strips_from_trials"]
+
+#: The config key of a collection that holds its world spec (see :func:`world_record`).
+WORLD_KEY = "world"
+
+
+def world_record(world: Any) -> dict | None:
+    """The spec of ``world`` as a plain dict, or None when its id alone rebuilds it.
+
+    A registered world (any seed: the seed is stored beside it) needs no record; any other
+    spec (a world file, or a file that reuses a registered id with other fields) does.
+
+    Parameters
+    ----------
+    world : str, os.PathLike or WorldSpec
+
+    Returns
+    -------
+    dict or None
+        JSON-friendly (:func:`locmap.config.to_dict`), what :func:`trials_world` reads back.
+    """
+    import dataclasses
+
+    from locmap.config import to_dict
+    from locmap.errors import LocmapError
+    from locmap.sim.registry import world_spec
+
+    spec = world_spec(world)
+    try:
+        registered = world_spec(spec.id)
+    except LocmapError:
+        registered = None
+    if registered is not None and dataclasses.replace(spec, seed=registered.seed) == registered:
+        return None
+    return json.loads(json.dumps(to_dict(spec), sort_keys=True))  # the form files store
+
+
+def trials_world(trialset: TrialSet, world: Any = None):
+    """The world a TrialSet was collected in, with its seed.
+
+    Parameters
+    ----------
+    trialset : TrialSet
+        Its ``world_id`` and ``world_seed``, and the world spec its config records for a
+        world that is not registered (:func:`world_record`).
+    world : str, os.PathLike or WorldSpec, optional
+        The world to use instead (``--world``: a file the trials were collected from before
+        collections recorded their world); its id must be the TrialSet's.
+
+    Returns
+    -------
+    WorldSpec
+
+    Raises
+    ------
+    UnknownNameError
+        The TrialSet's world is not registered and recorded nowhere (pass ``world``).
+    InputError
+        ``world`` is another world than the trials'.
+    ConfigError
+        The recorded world spec is malformed.
+    """
+    import dataclasses
+
+    from locmap.config import from_dict
+    from locmap.sim.registry import WorldSpec, spec_replace, world_spec
+
+    if not isinstance(trialset, TrialSet):
+        raise InputError(f"trialset: expected a TrialSet, got {type(trialset).__name__}")
+    wid = trialset.world_id
+    if not wid:
+        raise InputError("the TrialSet names no world")
+    recorded = (trialset.config or {}).get(WORLD_KEY)
+    if recorded is not None:
+        if not isinstance(recorded, dict):
+            raise ConfigError(f"the trials' config.{WORLD_KEY}: expected a world table")
+        recorded = from_dict(WorldSpec, recorded, source=f"the trials' config.{WORLD_KEY}")
+        if recorded.id != wid:
+            raise ConfigError(
+                f"the trials' config.{WORLD_KEY}.id {recorded.id!r} is not their world {wid!r}"
+            )
+    if world is not None:
+        spec = world_spec(world)
+        if spec.id != wid:
+            raise InputError(f"world {spec.id!r} is not the trials' world {wid!r}")
+        if recorded is not None and dataclasses.replace(spec, seed=recorded.seed) != recorded:
+            raise InputError(
+                f"world {spec.id!r} differs from the world the trials recorded; "
+                "leave the world out to use the recorded one"
+            )
+    elif recorded is not None:
+        spec = recorded
+    else:
+        try:
+            spec = world_spec(wid)
+        except UnknownNameError:
+            raise UnknownNameError(
+                f"unknown world {wid!r}: it is not registered and the trials do not record "
+                "it (collected from a world file before collections recorded their world?); "
+                f"give the world file they were collected with (--world FILE.toml, id {wid!r})"
+            ) from None
+    if trialset.world_seed is not None and trialset.world_seed != spec.seed:
+        spec = spec_replace(spec, seed=trialset.world_seed)  # a `collect --seed` collection
+    return spec
 
 
 def plan_world(world: Any, *, max_trials: int | None = None) -> list[TrialSpec]:
@@ -83,6 +194,13 @@ def collect_world(
     Returns
     -------
     TrialSet
+        Its config holds ``"trial"`` (the parameters) and, for a world that is not
+        registered, ``"world"`` (its spec, :func:`world_record`).
+
+    Raises
+    ------
+    InputError
+        A bad seed or ``max_trials``, or a world whose plan holds no trial (too small).
     """
     from locmap.sim.registry import spec_replace, world_spec
     from traversability.data.shards import collect_trials
@@ -96,7 +214,18 @@ def collect_world(
     params = params or TrialParams()
     if specs is None:
         specs = plan_world(wspec, max_trials=max_trials)
+        if not specs:
+            from locmap.sim.terrain import get_terrain
+
+            x0, x1, y0, y1 = get_terrain(wspec).extent
+            raise InputError(
+                f"world {wspec.id!r} ({x1 - x0:g} m x {y1 - y0:g} m) has no trial: no start's "
+                "8.5 m x 4 m strip fits inside it (a world needs about 12 m x 12 m, as tiny-v0)"
+            )
     config = {"trial": params.to_dict()}
+    record = world_record(wspec)
+    if record is not None:
+        config[WORLD_KEY] = record
     return collect_trials(
         TrialRunner(wspec, params),
         specs,

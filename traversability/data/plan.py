@@ -48,6 +48,12 @@ __all__ = [
 
 #: Edge of a sample cell in metres.
 CELL_SIZE_M = 4.0
+# The bounds of jitter_specs (public; they join __all__ once the package re-exports them).
+#: Largest start offset of :func:`jitter_specs` per axis: half a sample cell, so that a
+#: jittered start stays in its cell.
+MAX_JITTER_XY_M = CELL_SIZE_M / 2.0
+#: Largest heading offset of :func:`jitter_specs` in degrees (any heading).
+MAX_JITTER_YAW_DEG = 180.0
 #: Headings per start in general (k * pi / 4); see :func:`headings_for_world`.
 N_HEADINGS = 8
 # Bounds are compared with this slack (metres) so that a strip edge lying exactly on the
@@ -298,9 +304,10 @@ def jitter_specs(
     ----------
     specs : sequence of TrialSpec
     xy_m : float
-        Largest position offset per axis, metres (>= 0; half a 5 cm map cell: 0.025).
+        Largest position offset per axis, metres, in [0, :data:`MAX_JITTER_XY_M`] (half a
+        5 cm map cell: 0.025).
     yaw_deg : float
-        Largest heading offset, degrees (>= 0).
+        Largest heading offset, degrees, in [0, :data:`MAX_JITTER_YAW_DEG`].
     seed : int
         >= 0; one seed per repeat.
 
@@ -312,13 +319,16 @@ def jitter_specs(
     Raises
     ------
     InputError
-        For a negative or non-finite offset, a bad seed or an item that is not a TrialSpec.
+        For an offset outside its range, a bad seed or an item that is not a TrialSpec.
     """
     limits = {}
-    for name, value in (("xy_m", xy_m), ("yaw_deg", yaw_deg)):
+    for name, value, top in (
+        ("xy_m", xy_m, MAX_JITTER_XY_M),
+        ("yaw_deg", yaw_deg, MAX_JITTER_YAW_DEG),
+    ):
         ok = isinstance(value, numbers.Real) and not isinstance(value, bool)
-        if not ok or not math.isfinite(value) or value < 0:
-            raise InputError(f"{name}: expected a finite number >= 0, got {value!r}")
+        if not ok or not math.isfinite(value) or not 0 <= value <= top:
+            raise InputError(f"{name}: expected a number in [0, {top:g}], got {value!r}")
         limits[name] = float(value)
     yaw_rad = math.radians(limits["yaw_deg"])
     out = []

@@ -194,6 +194,7 @@ def repeat_trials(
     scheduler: str | None = None,
     progress: bool | None = None,
     shard_size: int = 64,
+    world=None,
 ) -> list[TrialSet]:
     """Run every trial of ``original`` again from jittered starts, ``repeats`` times.
 
@@ -206,7 +207,8 @@ def repeat_trials(
     Parameters
     ----------
     original : TrialSet
-        A collection of a registered world (``world_id``), e.g. ``locmap collect``'s.
+        A collection, e.g. ``locmap collect``'s: of a registered world (``world_id``), or
+        of a world file whose spec its config records.
     out_dir : str or os.PathLike
     repeats : int
         >= 1.
@@ -215,14 +217,16 @@ def repeat_trials(
         cell and 0.3 deg, which moves the far end of a strip by about one cell).
     workers, scheduler, progress, shard_size
         See :func:`~traversability.data.shards.collect_trials`.
+    world : str, os.PathLike or WorldSpec, optional
+        The world of ``original`` when it is neither registered nor recorded in its config
+        (see :func:`~traversability.data.collection.trials_world`).
 
     Returns
     -------
     list of TrialSet
         One per repeat, rows in the order of ``original``'s trial ids.
     """
-    from locmap.sim.registry import spec_replace, world_spec
-    from traversability.data.collection import plan_world
+    from traversability.data.collection import WORLD_KEY, plan_world, trials_world, world_record
     from traversability.data.plan import jitter_specs
     from traversability.data.shards import collect_trials
     from traversability.data.trials import TrialParams, TrialRunner
@@ -242,9 +246,7 @@ def repeat_trials(
         params = TrialParams(**trial)
     except TypeError as exc:
         raise InputError(f"original: config.trial holds unknown parameters ({exc})") from exc
-    world = world_spec(original.world_id)
-    if original.world_seed is not None and original.world_seed != world.seed:
-        world = spec_replace(world, seed=original.world_seed)  # a `collect --seed` collection
+    world = trials_world(original, world)  # with its seed, also a world file's collection
     planned = {s.trial_id: s for s in plan_world(world)}
     unknown = [int(i) for i in original.trial_id if int(i) not in planned]
     if unknown:
@@ -253,6 +255,9 @@ def repeat_trials(
             f"(first {unknown[0]})"
         )
     specs = [planned[int(i)] for i in original.trial_id]
+    jitter_specs(specs[:1], xy_m=xy_m, yaw_deg=yaw_deg, seed=0)  # bad limits: before any write
+    record = world_record(world)
+    recorded = {} if record is None else {WORLD_KEY: record}
     out = Path(out_dir)
     results = []
     for k in range(1, repeats + 1):
@@ -267,6 +272,7 @@ def repeat_trials(
                 config={
                     "trial": params.to_dict(),
                     "jitter": {"xy_m": float(xy_m), "yaw_deg": float(yaw_deg), "seed": k},
+                    **recorded,
                 },
                 shard_size=shard_size,
                 workers=workers,

@@ -29,7 +29,11 @@ COLLECT += ["--shard-size", str(SHARD), "--no-progress"]
 
 
 def _one_line_error(capsys, argv) -> str:
-    assert main(argv) == 2
+    try:
+        rc = main(argv)
+    except SystemExit as exc:  # argparse refuses a bad option value
+        rc = exc.code
+    assert rc == 2
     err = capsys.readouterr().err.strip()
     assert "\n" not in err and "error" in err
     return err
@@ -187,8 +191,8 @@ def test_repeat_jitters_the_starts_and_resumes(tmp_path, uninterrupted, capsys):
         assert set(rep.trial_id) <= set(orig.trial_id)
         start = orig.start_pose[np.isin(orig.trial_id, rep.trial_id)]
         assert not np.array_equal(rep.start_pose, start)  # the moved starts settled elsewhere
-    # a second run reads the finished repeats back: same report
-    assert main(argv) == 0
+    # a second run (--resume) reads the finished repeats back: same report
+    assert main([*argv, "--resume"]) == 0
     again = json.loads((out / "repeatability.json").read_text())
     assert {k: v for k, v in again.items() if k != "seconds"} == {
         k: v for k, v in first.items() if k != "seconds"
