@@ -120,7 +120,7 @@ def explore(
     cfg = config or ExploreConfig()
     terrain = world if isinstance(world, Terrain) else get_terrain(world)
     spec = terrain.spec
-    params = rover or RoverParams()
+    params = rover or spec.rover  # the world version fixes the drive (v1: effort-limited)
     waypoints = resolve_route(terrain, cfg, route, params)
     pp = PurePursuit(
         waypoints,

@@ -19,6 +19,10 @@ id                 size                terrain
 ``tiny-v0``        12 m x 12 m         for tests: lunar features, small craters and rocks
 ``flat-v0``        12 m x 12 m         flat ground with beacons, for tests
 =================  ==================  ===================================================
+
+Each of lunar, mars, lunar-small and tiny also has a **v1**: the same terrain with the
+effort-limited rover drive, its brake and the thesis's 5 s wait after a drop (see
+:mod:`locmap.sim.worlds`, where the built-in worlds are registered).
 """
 
 from __future__ import annotations
@@ -31,6 +35,7 @@ from typing import Literal
 
 from locmap.errors import ConfigError, UnknownNameError
 from locmap.registry import Registry
+from locmap.sim.rover import RoverParams
 
 __all__ = [
     "WORLDS",
@@ -133,13 +138,20 @@ class CraterSpec:
 
 @dataclass(frozen=True)
 class RockSpec:
-    """Rocks with a power-law size distribution, as partly buried spheres.
+    """Rocks with a power-law size distribution: partly buried spheres or boulders.
 
     Cumulative density ``N(>d) = density_coefficient * d**-exponent`` per m^2 (d in m), truncated
     to ``[min_diameter_m, max_diameter_m]``; each rock stands ``height_ratio * d`` above the
     ground (log-normal jitter ``height_jitter``). Rocks from ``body_min_diameter_m`` up are
     rigid bodies in a physics world with a ground-only collision grid; smaller ones exist only
     in the truth map (and in baked collision grids).
+
+    ``shape = "boulder"`` (the v1 worlds) makes superellipsoids standing on the ground instead
+    (:class:`locmap.sim.relief.Rocks`): flat tops and steep faces (``boulder_exponent``; 2
+    would be an ellipsoid), elongated footprints (minor / major axis uniform in
+    ``[aspect_min, 1]``) at random angles. The same sizes and places as the spheres of the
+    same seed. In a whole-world physics world a boulder's body is the sphere of its
+    footprint diameter (pybullet spheres are cheap); local worlds bake the true shape.
     """
 
     enabled: bool = True
@@ -150,8 +162,19 @@ class RockSpec:
     height_ratio: float = 0.6
     height_jitter: float = 0.15
     body_min_diameter_m: float = 0.1
+    shape: Literal["sphere", "boulder"] = "sphere"
+    boulder_exponent: float = 4.0
+    aspect_min: float = 0.6
 
     def __post_init__(self) -> None:
+        if self.shape not in ("sphere", "boulder"):
+            raise ConfigError(f"rocks.shape: expected 'sphere' or 'boulder', got {self.shape!r}")
+        if not (2.0 <= self.boulder_exponent <= 20.0):
+            raise ConfigError(
+                f"rocks.boulder_exponent: must be in [2, 20], got {self.boulder_exponent!r}"
+            )
+        if not (0.0 < self.aspect_min <= 1.0):
+            raise ConfigError(f"rocks.aspect_min: must be in (0, 1], got {self.aspect_min!r}")
         _positive(
             "rocks",
             density_coefficient=self.density_coefficient,
@@ -311,6 +334,13 @@ class WorldSpec:
     solver_iterations : int
     fractal, craters, rocks, mars, dem, landmarks, radio
         Generator parameters (see their classes); the tables a kind does not use are ignored.
+    rover : RoverParams
+        The rover that drives in this world (its drive model is part of the physics, so a
+        world version fixes it: the v0 worlds have velocity motors, the v1 worlds the
+        effort-limited drive with a brake).
+    settle_wait_s : float
+        The trial procedure's wait after a drop before the settle checks begin (thesis:
+        5 s; 0 in the v0 worlds, whose labels were collected without it).
     """
 
     id: str
@@ -334,6 +364,8 @@ class WorldSpec:
     dem: DemSpec = field(default_factory=DemSpec)
     landmarks: LandmarkSpec = field(default_factory=LandmarkSpec)
     radio: RadioSpec = field(default_factory=RadioSpec)
+    rover: RoverParams = field(default_factory=RoverParams)
+    settle_wait_s: float = 0.0
 
     def __post_init__(self) -> None:
         if not isinstance(self.id, str) or not self.id:
@@ -359,7 +391,7 @@ class WorldSpec:
             friction=self.friction,
             physics_hz=self.physics_hz,
         )
-        _non_negative("world", wall_height_m=self.wall_height_m)
+        _non_negative("world", wall_height_m=self.wall_height_m, settle_wait_s=self.settle_wait_s)
         lo, hi = self.z_range_m
         if not (isinstance(lo, (int, float)) and isinstance(hi, (int, float)) and lo <= hi):
             raise ConfigError(
@@ -392,7 +424,11 @@ def _check_world(name: str, spec) -> None:
 #: below; a package adds its own with :func:`register_world` or through the entry-point
 #: group ``locmap.worlds`` (``id = "package.module:SPEC"``, loaded on first use).
 WORLDS: Registry[WorldSpec] = Registry(
-    "world", entry_point_group="locmap.worlds", versioned=True, check=_check_world
+    "world",
+    entry_point_group="locmap.worlds",
+    versioned=True,
+    check=_check_world,
+    preload=("locmap.sim.worlds",),
 )
 
 
@@ -522,84 +558,6 @@ def world_summary(spec: WorldSpec) -> dict:
         "features": feats,
         "description": spec.description,
     }
-
-
-def _builtin() -> None:
-    register_world(
-        WorldSpec(
-            id="lunar-v0",
-            kind="lunar",
-            size_m=(145.5, 126.0),
-            seed=1,
-            description="thesis lunar world (SRC phase 2 scale): craters and rocks",
-            z_range_m=(-3.2, 6.0),
-            collision_resolution_m=0.15,
-            fractal=FractalSpec(octaves=9, base_wavelength_m=60.0, persistence=0.5),
-            craters=CraterSpec(min_diameter_m=1.0, max_diameter_m=30.0),
-            rocks=RockSpec(max_diameter_m=1.5),
-        )
-    )
-    register_world(
-        WorldSpec(
-            id="mars-v0",
-            kind="mars",
-            size_m=(208.2, 188.6),
-            seed=1,
-            description="thesis martian world: a rescaled Jezero-like delta, no rocks",
-            z_range_m=(5.6, 26.0),
-            collision_resolution_m=0.2,
-            fractal=FractalSpec(octaves=7, base_wavelength_m=100.0, persistence=0.45, weight=0.35),
-            craters=CraterSpec(enabled=False),
-            rocks=RockSpec(enabled=False),
-        )
-    )
-    register_world(
-        WorldSpec(
-            id="lunar-small-v0",
-            kind="lunar",
-            size_m=(40.0, 40.0),
-            seed=1,
-            description="demo world: lunar features, gentler relief",
-            z_range_m=(-1.0, 1.8),
-            collision_resolution_m=0.1,
-            fractal=FractalSpec(octaves=8, base_wavelength_m=30.0, persistence=0.5),
-            craters=CraterSpec(min_diameter_m=1.0, max_diameter_m=12.0),
-            rocks=RockSpec(max_diameter_m=1.0),
-        )
-    )
-    register_world(
-        WorldSpec(
-            id="tiny-v0",
-            kind="lunar",
-            size_m=(12.0, 12.0),
-            seed=1,
-            description="test world: lunar features at small scale",
-            z_range_m=(-0.3, 0.5),
-            collision_resolution_m=0.05,
-            fractal=FractalSpec(octaves=6, base_wavelength_m=8.0, persistence=0.5),
-            craters=CraterSpec(min_diameter_m=0.6, max_diameter_m=3.0),
-            rocks=RockSpec(max_diameter_m=0.6),
-            landmarks=LandmarkSpec(min_rock_diameter_m=0.1),
-            radio=RadioSpec(anchors=6),
-        )
-    )
-    register_world(
-        WorldSpec(
-            id="flat-v0",
-            kind="flat",
-            size_m=(12.0, 12.0),
-            seed=1,
-            description="test world: flat ground at z = 0 with beacons",
-            collision_resolution_m=0.1,
-            craters=CraterSpec(enabled=False),
-            rocks=RockSpec(enabled=False),
-            landmarks=LandmarkSpec(beacons=12),
-            radio=RadioSpec(anchors=6),
-        )
-    )
-
-
-_builtin()
 
 
 def spec_replace(spec: WorldSpec, **overrides) -> WorldSpec:

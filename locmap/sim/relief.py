@@ -143,23 +143,32 @@ class Craters:
 
 @dataclass(frozen=True)
 class Rocks:
-    """Rocks as spheres of ``diameter``, partly buried so their tops stand ``height`` tall.
+    """Rocks: partly buried spheres (v0) or boulders with flat faces (v1).
 
-    A sphere (rather than a flatter ellipsoid) because pybullet collides spheres cheaply
-    and the cap above the ground already gives the height-to-diameter ratio of ~0.6: the
-    centre sits ``height - diameter / 2`` above the ground at the rock's centre.
+    A **sphere** of ``diameter`` (cheap for pybullet; the cap above the ground gives the
+    height-to-diameter ratio of ~0.6): its centre sits ``height - diameter / 2`` above the
+    ground at the rock's centre. A **boulder** is a superellipsoid standing on the ground:
+    footprint semi-axes ``semi_x`` / ``semi_y`` (rotated by ``angle``), profile
+    ``z = height * (1 - r**p) ** (1 / p)`` with ``r = (|u / a|**p + |v / b|**p) ** (1 / p)``
+    and ``p = exponent``: a flat top and steep faces for ``p > 2`` (2 would be an ellipsoid).
 
     Attributes
     ----------
     x, y : (M,) float64
         Centres.
     diameter : (M,) float64
+        Footprint diameter (a boulder's ``2 sqrt(semi_x semi_y)``).
     height : (M,) float64
         Height of the top above the ground at the centre.
     z_center : (M,) float64
-        z of the ellipsoid centre (below the ground: the rock is partly buried).
+        Sphere: z of its centre (below the ground); boulder: the ground at its centre.
     semi_z : (M,) float64
-        Vertical semi-axis (the radius); the top is at ``z_center + semi_z``.
+        Vertical semi-axis; the top is at ``z_center + semi_z``.
+    semi_x, semi_y, angle : (M,) float64 or None
+        Boulders only: footprint semi-axes (m) and the rotation of ``semi_x`` from the
+        x axis (rad). None for spheres.
+    exponent : float
+        Boulders: the superellipsoid exponent ``p``.
     """
 
     x: np.ndarray
@@ -168,9 +177,46 @@ class Rocks:
     height: np.ndarray
     z_center: np.ndarray
     semi_z: np.ndarray
+    semi_x: np.ndarray | None = None
+    semi_y: np.ndarray | None = None
+    angle: np.ndarray | None = None
+    exponent: float = 2.0
 
     def __len__(self) -> int:
         return int(self.x.size)
+
+    @property
+    def boulders(self) -> bool:
+        """Whether the rocks are boulders (else spheres)."""
+        return self.semi_x is not None
+
+    @property
+    def reach(self) -> np.ndarray:
+        """(M,) radius of the circle around each centre that holds the rock's footprint."""
+        if self.boulders:
+            return np.maximum(self.semi_x, self.semi_y)
+        return 0.5 * self.diameter
+
+    @property
+    def sphere_z_center(self) -> np.ndarray:
+        """(M,) centre z of the sphere of ``diameter`` that a whole world's body uses."""
+        if self.boulders:
+            return self.z_center + self.height - 0.5 * self.diameter
+        return self.z_center
+
+    def top(self, k: int, dx: np.ndarray, dy: np.ndarray) -> np.ndarray:
+        """Rock ``k``'s top surface at offsets ``dx``, ``dy`` from its centre; -inf outside."""
+        if not self.boulders:
+            a = 0.5 * self.diameter[k]
+            q2 = (dx * dx + dy * dy) / (a * a)
+            top = self.z_center[k] + self.semi_z[k] * np.sqrt(np.maximum(1.0 - q2, 0.0))
+            return np.where(q2 < 1.0, top, -np.inf)
+        c, s = np.cos(self.angle[k]), np.sin(self.angle[k])
+        p = self.exponent
+        rp = np.abs((c * dx + s * dy) / self.semi_x[k]) ** p
+        rp = rp + np.abs((-s * dx + c * dy) / self.semi_y[k]) ** p
+        top = self.z_center[k] + self.semi_z[k] * np.maximum(1.0 - rp, 0.0) ** (1.0 / p)
+        return np.where(rp < 1.0, top, -np.inf)
 
     @classmethod
     def empty(cls) -> Rocks:
@@ -180,12 +226,11 @@ class Rocks:
 
     def subset(self, mask: np.ndarray) -> Rocks:
         """The rocks where ``mask`` (M,) bool is True."""
-        return Rocks(
-            *(
-                getattr(self, f)[mask]
-                for f in ("x", "y", "diameter", "height", "z_center", "semi_z")
-            )
-        )
+        fields = ("x", "y", "diameter", "height", "z_center", "semi_z")
+        extra = {}
+        if self.boulders:
+            extra = {f: getattr(self, f)[mask] for f in ("semi_x", "semi_y", "angle")}
+        return Rocks(*(getattr(self, f)[mask] for f in fields), **extra, exponent=self.exponent)
 
 
 def crater_profile(r, diameter, depth_ratio, rim_fraction: float = 0.25) -> np.ndarray:

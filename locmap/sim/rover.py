@@ -77,6 +77,20 @@ class RoverParams:
         Slew-rate limit of the steering position controllers.
     steering_limit_rad : float
         Steering joint limit (pi/2: the in-place limit of the conversion).
+    drive_model : {"velocity", "effort"}
+        ``"velocity"`` (the v0 worlds): the wheels are velocity motors that reach the
+        commanded speed with up to ``max_wheel_torque_nm``, and zero speed is the only
+        brake. ``"effort"`` (the v1 worlds): an effort-limited drive, the motor's torque
+        falls linearly with speed (a DC motor's torque-speed line, from
+        ``max_wheel_torque_nm`` at stall to 0 at ``motor_no_load_speed_rad_s``), the
+        commanded speed ramps at ``speed_ramp_m_s2``, and a zero command engages a holding
+        brake of ``brake_torque_nm`` on each wheel.
+    motor_no_load_speed_rad_s : float
+        Effort drive: wheel speed at which the motor torque reaches 0.
+    speed_ramp_m_s2 : float
+        Effort drive: how fast the commanded forward speed changes.
+    brake_torque_nm : float
+        Effort drive: holding-brake torque per wheel at a zero command.
     wheel_shape : {"sphere", "cylinder"}
         Collision shape of the wheels. A sphere of the wheel radius (default) touches the
         ground where the tyre does and is 3-6 times cheaper for pybullet on a heightfield
@@ -101,6 +115,10 @@ class RoverParams:
     max_steering_torque_nm: float = 300.0
     max_steering_rate_rad_s: float = 3.0
     steering_limit_rad: float = math.pi / 2
+    drive_model: Literal["velocity", "effort"] = "velocity"
+    motor_no_load_speed_rad_s: float = 1e9
+    speed_ramp_m_s2: float = 1e9
+    brake_torque_nm: float = 150.0
     wheel_shape: Literal["cylinder", "sphere"] = "sphere"
 
     def __post_init__(self) -> None:
@@ -120,6 +138,9 @@ class RoverParams:
             "max_steering_torque_nm",
             "max_steering_rate_rad_s",
             "steering_limit_rad",
+            "motor_no_load_speed_rad_s",
+            "speed_ramp_m_s2",
+            "brake_torque_nm",
         ):
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
@@ -134,6 +155,10 @@ class RoverParams:
         if self.ground_clearance_m + 0.5 * self.chassis_height_m <= self.wheel_radius_m:
             raise ConfigError(
                 "rover.ground_clearance_m: the chassis centre must be above the axles"
+            )
+        if self.drive_model not in ("velocity", "effort"):
+            raise ConfigError(
+                f"rover.drive_model: expected 'velocity' or 'effort', got {self.drive_model!r}"
             )
         if self.wheel_shape not in ("cylinder", "sphere"):
             raise ConfigError(
@@ -403,6 +428,9 @@ class Rover:
         self.command = WheelCommand()
         self.linear_m_s = 0.0
         self.yaw_rate_rad_s = 0.0
+        self.effort = params.drive_model == "effort"
+        self.speed_cmd_m_s = 0.0  # effort drive: the ramped forward speed now
+        self._held_rad: np.ndarray | None = None  # effort drive: wheel angles the brake holds
         self._configure()
 
     @classmethod
@@ -476,6 +504,9 @@ class Rover:
                 maxVelocity=p.max_steering_rate_rad_s,
                 physicsClientId=c,
             )
+        if self.effort:
+            self._apply_effort()
+            return
         pb.setJointMotorControlArray(
             b,
             self.wheel_joints,
@@ -485,21 +516,83 @@ class Rover:
             physicsClientId=c,
         )
 
+    def _apply_effort(self) -> None:
+        """Effort drive: the brake at a zero command, else speed targets under the torque line."""
+        p, pb, c, b = self.params, self._p, self.client, self.body
+        states = pb.getJointStates(b, self.wheel_joints, physicsClientId=c)
+        if not np.any(self.command.wheel_speed_rad_s):
+            if self._held_rad is None:
+                self._held_rad = np.array([s[0] for s in states])
+            pb.setJointMotorControlArray(
+                b,
+                self.wheel_joints,
+                pb.POSITION_CONTROL,
+                targetPositions=[float(a) for a in self._held_rad],
+                forces=[p.brake_torque_nm] * 4,
+                physicsClientId=c,
+            )
+            return
+        self._held_rad = None
+        omega = np.abs([s[1] for s in states])
+        torque = p.max_wheel_torque_nm * np.clip(1.0 - omega / p.motor_no_load_speed_rad_s, 0, 1)
+        pb.setJointMotorControlArray(
+            b,
+            self.wheel_joints,
+            pb.VELOCITY_CONTROL,
+            targetVelocities=[float(s) for s in self.command.wheel_speed_rad_s],
+            forces=[float(t) for t in torque],
+            physicsClientId=c,
+        )
+
     def drive(self, linear_m_s: float, yaw_rate_rad_s: float = 0.0) -> WheelCommand:
         """Command a body twist: forward speed (m/s) and turn rate (rad/s, CCW positive).
 
-        Returns the :class:`WheelCommand` that was sent.
+        With the effort drive the forward speed is reached through the ramp (see
+        :meth:`update`). Returns the :class:`WheelCommand` that was sent.
         """
+        self.linear_m_s = float(linear_m_s)
+        self.yaw_rate_rad_s = float(yaw_rate_rad_s)
+        if self.effort:
+            four_wheel_steering(linear_m_s, yaw_rate_rad_s, self.params)  # checks the command
+            return self._send_ramped()
         cmd = four_wheel_steering(
             linear_m_s, yaw_rate_rad_s, self.params, previous_steering_rad=self.command.steering_rad
         )
-        self.linear_m_s = float(linear_m_s)
-        self.yaw_rate_rad_s = float(yaw_rate_rad_s)
         self.apply(cmd)
         return cmd
 
+    def _send_ramped(self) -> WheelCommand:
+        v = self.speed_cmd_m_s
+        # keep the commanded path curvature while the speed ramps
+        w = self.yaw_rate_rad_s * v / self.linear_m_s if self.linear_m_s else 0.0
+        cmd = four_wheel_steering(
+            v, w, self.params, previous_steering_rad=self.command.steering_rad
+        )
+        self.apply(cmd)
+        return cmd
+
+    def update(self, dt: float) -> None:
+        """Before each physics step: ramp the speed and set the torque limits (effort drive).
+
+        A no-op for the velocity drive, whose motors pybullet runs by itself.
+        """
+        if not self.effort:
+            return
+        target = self.linear_m_s
+        step = self.params.speed_ramp_m_s2 * dt
+        v = self.speed_cmd_m_s
+        self.speed_cmd_m_s = min(target, v + step) if target >= v else max(target, v - step)
+        self._send_ramped()
+
+    def reset_drive(self) -> None:
+        """Forget commands and the ramp (after a teleport or a state restore)."""
+        self.command = WheelCommand()
+        self.speed_cmd_m_s = 0.0
+        self._held_rad = None
+        self.drive(0.0, 0.0)
+
     def stop(self) -> None:
-        """Zero wheel speeds, steering kept (the brakes are the velocity motors)."""
+        """Zero command: velocity drive holds zero speed, effort drive ramps to the brake."""
         self.drive(0.0, 0.0)
 
     def joint_states(self) -> tuple[np.ndarray, np.ndarray]:

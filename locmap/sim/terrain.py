@@ -261,7 +261,23 @@ class Terrain:
         height = np.clip(height, 0.3 * d, 0.9 * d)
         ground = self.ground(xy[:, 0], xy[:, 1])
         radius = 0.5 * d
-        return Rocks(xy[:, 0], xy[:, 1], d, height, ground + height - radius, radius)
+        if r.shape == "sphere":
+            return Rocks(xy[:, 0], xy[:, 1], d, height, ground + height - radius, radius)
+        # boulders: drawn after the sphere fields, so the sizes and places are the same
+        aspect = rng.uniform(r.aspect_min, 1.0, n)  # minor / major footprint axis
+        angle = rng.uniform(0.0, np.pi, n)
+        return Rocks(
+            xy[:, 0],
+            xy[:, 1],
+            d,
+            height,
+            ground,
+            height,
+            semi_x=radius / np.sqrt(aspect),
+            semi_y=radius * np.sqrt(aspect),
+            angle=angle,
+            exponent=r.boulder_exponent,
+        )
 
     def _make_landmarks(self) -> tuple[np.ndarray, str]:
         if len(self.rocks):
@@ -329,13 +345,20 @@ class Terrain:
         z = self.ground(x, y)
         if rocks and len(self.rocks):
             rk = self.rocks
+            reach = rk.reach
             for k in range(len(rk)):
-                a = 0.5 * rk.diameter[k]
-                q2 = ((x - rk.x[k]) ** 2 + (y - rk.y[k]) ** 2) / (a * a)
-                inside = q2 < 1.0
-                if inside.any():
-                    top = rk.z_center[k] + rk.semi_z[k] * np.sqrt(1.0 - q2[inside])
-                    z[inside] = np.maximum(z[inside], top)
+                if not rk.boulders:
+                    a = 0.5 * rk.diameter[k]
+                    q2 = ((x - rk.x[k]) ** 2 + (y - rk.y[k]) ** 2) / (a * a)
+                    inside = q2 < 1.0
+                    if inside.any():
+                        top = rk.z_center[k] + rk.semi_z[k] * np.sqrt(1.0 - q2[inside])
+                        z[inside] = np.maximum(z[inside], top)
+                    continue
+                dx, dy = x - rk.x[k], y - rk.y[k]
+                near = dx * dx + dy * dy < reach[k] ** 2
+                if near.any():
+                    z[near] = np.maximum(z[near], rk.top(k, dx[near], dy[near]))
         return z.reshape(shape)
 
     def grid_frame(
@@ -454,20 +477,17 @@ class Terrain:
             z[ra:rb, ca:cb] += crater_profile(r, c.diameter[k], c.depth_ratio[k], c.rim_fraction)
 
     def _max_rocks(self, z, xs, ys, res, rk: Rocks, order: np.ndarray) -> None:
-        half = 0.5 * float(rk.diameter.max())
+        reach = rk.reach
+        half = float(reach.max())
         sy = rk.y[order]
         lo, hi = np.searchsorted(sy, [ys[0] - half, ys[-1] + half])
         for k in order[lo:hi]:
-            a = 0.5 * rk.diameter[k]
+            a = reach[k]
             ca, cb = np.searchsorted(xs, [rk.x[k] - a, rk.x[k] + a])
             ra, rb = np.searchsorted(ys, [rk.y[k] - a, rk.y[k] + a])
             if ca >= cb or ra >= rb:
                 continue
-            dx = xs[ca:cb] - rk.x[k]
-            dy = ys[ra:rb, None] - rk.y[k]
-            q2 = (dx * dx + dy * dy) / (a * a)
-            top = rk.z_center[k] + rk.semi_z[k] * np.sqrt(np.maximum(1.0 - q2, 0.0))
-            top = np.where(q2 < 1.0, top, -np.inf)
+            top = rk.top(k, xs[ca:cb] - rk.x[k], ys[ra:rb, None] - rk.y[k])
             np.maximum(z[ra:rb, ca:cb], top, out=z[ra:rb, ca:cb])
 
     def truth(self, progress: bool = False) -> HeightMap:

@@ -207,7 +207,7 @@ class World:
                 f"rocks: expected 'bodies', 'baked' or 'none', got {self.rocks_mode!r}"
             )
         self.walls = bool(spec.walls and not local) if walls is None else bool(walls)
-        self.rover_params = rover or RoverParams()
+        self.rover_params = rover or spec.rover
         hz = float(physics_hz or spec.physics_hz)
         if not (hz > 0 and math.isfinite(hz)):
             raise ConfigError(f"physics_hz: must be > 0, got {physics_hz!r}")
@@ -317,13 +317,14 @@ class World:
         tx = np.floor(rk.x[idx] / 4.0).astype(np.int64)
         tx = np.where(ty % 2 == 0, tx, -tx)
         idx = idx[np.lexsort((rk.x[idx], tx, ty))]
+        zc = rk.sphere_z_center  # a boulder's body: the sphere of its footprint diameter
         for k0 in range(0, idx.size, 16):
             group = idx[k0 : k0 + 16]
             shape = pb.createCollisionShapeArray(
                 [pb.GEOM_SPHERE] * group.size,
                 radii=[float(v) for v in 0.5 * rk.diameter[group]],
                 collisionFramePositions=[
-                    [float(rk.x[k]), float(rk.y[k]), float(rk.z_center[k])] for k in group
+                    [float(rk.x[k]), float(rk.y[k]), float(zc[k])] for k in group
                 ],
                 physicsClientId=c,
             )
@@ -429,13 +430,13 @@ class World:
         pb.resetBaseVelocity(body, [0.0, 0.0, 0.0], [0.0, 0.0, 0.0], physicsClientId=c)
         for j in self.rover.steering_joints + self.rover.wheel_joints:
             pb.resetJointState(body, j, 0.0, 0.0, physicsClientId=c)
-        self.rover.command = type(self.rover.command)()
-        self.rover.drive(0.0, 0.0)
+        self.rover.reset_drive()
 
     def step(self, n: int = 1) -> float:
         """Advance ``n`` physics steps; returns the simulation time."""
-        pb, c = self._p, self.client
+        pb, c, rover, dt = self._p, self.client, self.rover, self.dt
         for _ in range(int(n)):
+            rover.update(dt)
             pb.stepSimulation(physicsClientId=c)
         self.time_s += int(n) * self.dt
         return self.time_s
@@ -454,8 +455,7 @@ class World:
         """Back to the state right after construction (rover at ``start``, time 0)."""
         self._p.restoreState(self._saved, physicsClientId=self.client)
         self.time_s = 0.0
-        self.rover.command = type(self.rover.command)()
-        self.rover.drive(0.0, 0.0)
+        self.rover.reset_drive()
 
     def rover_state(self) -> RoverState:
         """The rover's pose, velocities, wheel positions and joint states now."""

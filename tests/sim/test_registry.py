@@ -28,7 +28,10 @@ def scratch_world():
 def test_worlds_live_in_a_versioned_registry():
     assert isinstance(WORLDS, Registry) and WORLDS.versioned
     assert available_worlds() == WORLDS.names()
-    assert WORLDS.versions("lunar") == ["lunar-v0"]
+    assert WORLDS.versions("lunar") == ["lunar-v0", "lunar-v1"]
+    v0, v1 = world_spec("lunar-v0"), world_spec("lunar-v1")
+    assert (v0.rover.drive_model, v1.rover.drive_model) == ("velocity", "effort")
+    assert v1.craters == v0.craters and v1.rocks == v0.rocks and v1.settle_wait_s == 5.0
     assert world_spec("lunar-v0") is WORLDS.get("lunar-v0")
     unversioned = dataclasses.replace(world_spec("tiny-v0"), id="tiny")
     with pytest.raises(ConfigError, match="not versioned"):

@@ -33,7 +33,7 @@ def test_registered_worlds():
         assert s.gravity_m_s2 == 1.62 and s.friction == 1.0
         assert world_summary(s)["features"]
     with pytest.raises(UnknownNameError, match="tiny-v0"):
-        world_spec("tiny-v1")
+        world_spec("tiny-v9")
 
 
 def test_same_seed_same_terrain_other_seed_other_terrain():

@@ -19,6 +19,8 @@ from locmap._lazy import lazy_exports
 #: Public name -> the module of this package that defines it.
 _EXPORTS = {
     "CELL_SIZE_M": "plan",
+    "MAX_JITTER_XY_M": "plan",
+    "MAX_JITTER_YAW_DEG": "plan",
     "N_HEADINGS": "plan",
     "TrialSpec": "plan",
     "headings_for_world": "plan",
@@ -43,6 +45,8 @@ _EXPORTS = {
     "inspect_collection": "shards",
     "collect_world": "collection",
     "plan_world": "collection",
+    "trials_world": "collection",
+    "world_record": "collection",
     "strips_from_trials": "collection",
     "bayes_accuracy_bounds": "repeat",
     "label_repeatability": "repeat",

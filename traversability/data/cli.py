@@ -199,6 +199,11 @@ def configure_strips(parser: argparse.ArgumentParser):
     parser.add_argument(
         "--workers", type=positive_int, default=1, help="processes (Clough-Tocher) (1)"
     )
+    parser.add_argument(
+        "--keep-settle-failed",
+        action="store_true",
+        help="keep the starts that never settled, as negatives (default: left out, as the thesis)",
+    )
     parser.add_argument("--localizer", help="localizer the map was built with (provenance)")
     parser.add_argument("--map-id", help="map id stored in the dataset (default: file name)")
     return _cmd_strips
@@ -262,15 +267,23 @@ def _cmd_strips(args: argparse.Namespace) -> int:
         map_id = args.map_id or os.path.basename(args.map)
         localizer = args.localizer or ""
     ds = strips_from_trials(
-        trials, hm, method=args.method, map_id=map_id, localizer=localizer, workers=args.workers
+        trials,
+        hm,
+        method=args.method,
+        map_id=map_id,
+        localizer=localizer,
+        workers=args.workers,
+        keep_settle_failed=args.keep_settle_failed,
     )
+    left_out = len(trials) - len(ds)
     with StagedOutputs() as outputs:
         ds.save(outputs.file(args.out))
     s = ds.summary()
     print(
         f"{s['n']} strips ({args.method}) from {map_id} -> {args.out}: "
         f"{100.0 * s['positive_rate']:.1f} % traversable, "
-        f"{100.0 * s['unknown_fraction']:.2f} % unknown cells",
+        f"{100.0 * s['unknown_fraction']:.2f} % unknown cells"
+        + (f"; {left_out} starts that never settled left out" if left_out else ""),
         file=sys.stdout,
     )
     return 0

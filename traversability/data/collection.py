@@ -26,9 +26,7 @@ from traversability.data.plan import TrialSpec
 from traversability.data.trials import TrialParams, TrialRunner
 from traversability.data.trialset import TrialSet
 
-# trials_world and world_record are public too; they join __all__ once the package
-# re-exports them (traversability/__init__.py and traversability/data/__init__.py)
-__all__ = ["collect_world", "plan_world", "strips_from_trials"]
+__all__ = ["collect_world", "plan_world", "strips_from_trials", "trials_world", "world_record"]
 
 #: The config key of a collection that holds its world spec (see :func:`world_record`).
 WORLD_KEY = "world"
@@ -249,11 +247,13 @@ def strips_from_trials(
     map_id: str = "",
     localizer: str = "",
     workers: int = 1,
+    keep_settle_failed: bool = False,
 ):
-    """Cut every trial's strip from a height map, with the trial's label.
+    """Cut the strip of every driven trial from a height map, with the trial's label.
 
-    Strips are cut at the trial's recorded start pose (the settled pose; the planned pose
-    for a start that never settled).
+    Strips are cut at the trial's recorded start pose (the settled pose). Starts that never
+    settled are left out by default, as the thesis abandons them (the rover never drove
+    there, so no strip shows why it "failed"); they stay in the TrialSet with their type.
 
     Parameters
     ----------
@@ -265,6 +265,8 @@ def strips_from_trials(
         Provenance stored in the dataset.
     workers : int
         Processes for the Clough-Tocher path.
+    keep_settle_failed : bool
+        Keep the starts that never settled, as negatives (cut at the planned pose).
 
     Returns
     -------
@@ -279,6 +281,8 @@ def strips_from_trials(
         raise InputError(f"trialset: expected a TrialSet, got {type(trialset).__name__}")
     if not isinstance(height_map, HeightMap):
         raise InputError(f"height_map: expected a HeightMap, got {type(height_map).__name__}")
+    if not keep_settle_failed:
+        trialset = trialset.subset(np.flatnonzero(trialset.fail_type_names != "settle_failed"))
     n = len(trialset)
     if n:
         strips = cut_strips(height_map, trialset.start_pose, method, workers=workers)

@@ -36,6 +36,8 @@ from traversability.data.geometry import strip_corners
 
 __all__ = [
     "CELL_SIZE_M",
+    "MAX_JITTER_XY_M",
+    "MAX_JITTER_YAW_DEG",
     "N_HEADINGS",
     "TrialSpec",
     "headings_for_world",
@@ -48,7 +50,6 @@ __all__ = [
 
 #: Edge of a sample cell in metres.
 CELL_SIZE_M = 4.0
-# The bounds of jitter_specs (public; they join __all__ once the package re-exports them).
 #: Largest start offset of :func:`jitter_specs` per axis: half a sample cell, so that a
 #: jittered start stays in its cell.
 MAX_JITTER_XY_M = CELL_SIZE_M / 2.0

@@ -5,7 +5,13 @@ A trial, for one :class:`~traversability.data.plan.TrialSpec`:
 1. **Settle.** Teleport the rover to the planned pose with its wheels' lowest point a drop
    height above the highest terrain under its footprint
    (:meth:`locmap.sim.world.World.footprint_max_height`), and let it fall and come to rest.
-   It is *ready* when, checked every 0.5 s for at most 10 s, all of these have held for 5
+   The ladder is *relative* to that local maximum, not absolute world heights as in the
+   thesis's Gazebo worlds: the worlds here span up to 20 m of relief, so an absolute 6.5 m
+   would be a 10 m fall on a low start and a start inside the ground on a high one, while a
+   relative rung gives every start the same fall. The checks begin after the world's
+   ``settle_wait_s`` (the thesis waits 5 s after the drop; the v0 worlds were collected
+   without the wait). It is *ready* when, checked every 0.5 s for at most 10 s, all of
+   these have held for 5
    consecutive seconds (10 checks): linear velocity below 0.01 m/s on each axis, angular
    velocity below 1 deg/s on each axis, roll and pitch within 45 deg, position within 1 m of
    the planned x and y, heading within 10 deg of the planned one. Otherwise the next lower
@@ -81,6 +87,9 @@ class TrialParams:
         Terrain kept around the strip in the local world.
     collision_resolution_m : float
         Cell size of the local world's heightfield.
+    settle_wait_s : float or None
+        Wait after each drop before the settle checks begin; None = the world's
+        ``settle_wait_s`` (lunar-v1 / mars-v1: the thesis's 5 s; v0 worlds: 0).
     abandon_at_rest_s : float
         A drop height is given up early when the rover has been at rest (velocity criteria
         met) for this long with its pose out of bounds (tilt, offset or heading): a rover at
@@ -106,6 +115,7 @@ class TrialParams:
     region_margin_m: float = 1.5
     collision_resolution_m: float = 0.05
     abandon_at_rest_s: float = 1.0
+    settle_wait_s: float | None = None
 
     def __post_init__(self) -> None:
         hs = tuple(float(h) for h in self.drop_heights_m)
@@ -116,6 +126,12 @@ class TrialParams:
             if name == "drop_heights_m":
                 continue
             if name == "abandon_at_rest_s" and value == math.inf:
+                continue
+            if name == "settle_wait_s":
+                if value is not None and not (
+                    isinstance(value, (int, float)) and math.isfinite(value) and value >= 0
+                ):
+                    raise ConfigError(f"trial.settle_wait_s: must be a number >= 0, got {value!r}")
                 continue
             if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
                 raise ConfigError(f"trial.{name}: must be a finite number > 0, got {value!r}")
@@ -174,8 +190,12 @@ def _settle(w, spec: TrialSpec, params: TrialParams) -> float | None:
     tilt = math.radians(params.max_tilt_deg)
     yaw_tol = math.radians(params.max_start_yaw_deg)
     abandon = params.abandon_at_rest_s / params.settle_check_s
+    wait_s = w.spec.settle_wait_s if params.settle_wait_s is None else params.settle_wait_s
+    wait_steps = round(wait_s / w.dt)
     for h in params.drop_heights_m:
         w.teleport(spec.x, spec.y, spec.yaw, drop_height_m=h)
+        if wait_steps:
+            w.step(wait_steps)
         ok_run = stuck_run = 0
         for k in range(checks):
             w.step(steps)
@@ -229,6 +249,7 @@ def _drive(w, params: TrialParams):
     fail, t_end = "timeout", n_max * dt
     yaw = yaw0
     for n in range(1, n_max + 1):
+        rover.update(dt)  # the effort drive's ramp and torque line (a no-op for velocity motors)
         pb.stepSimulation(physicsClientId=cl)
         pos, quat = pb.getBasePositionAndOrientation(body, physicsClientId=cl)
         roll, pitch = _tilt_of(quat)

@@ -216,9 +216,15 @@ def test_strips_from_trials_labels_and_heights(tmp_path, flat_results):
     )
     ts = TrialSet.from_results([*results, failed], world_id="flat-v0", world_seed=1)
     hm = get_terrain("flat-v0").truth()
-    ds = strips_from_trials(ts, hm, method="bilinear", map_id="m", localizer="truth")
+    kw = {"method": "bilinear", "map_id": "m", "localizer": "truth"}
+    ds = strips_from_trials(ts, hm, **kw, keep_settle_failed=True)
     assert len(ds) == 4 and ds.map_id == "m" and ds.localizer == "truth"
     assert ds.success.tolist() == [True, True, True, False]
     assert np.isnan(ds.time_s[3]) and np.allclose(ds.time_s[:3], [r.time_s for r in results])
     assert np.array_equal(ds.strips, cut_strips(hm, ts.start_pose, "bilinear"), equal_nan=True)
+    # by default the start that never settled is left out (the thesis abandons it); the
+    # TrialSet keeps it
+    driven = strips_from_trials(ts, hm, **kw)
+    assert driven.trial_id.tolist() == ds.trial_id[:3].tolist() and len(ts) == 4
+    assert np.array_equal(driven.strips, ds.strips[:3], equal_nan=True)
     assert np.allclose(ds.strips[:3], 0.0)  # flat ground at z = 0

@@ -1,0 +1,149 @@
+"""The built-in worlds (registered when the world registry is first used).
+
+Versions (Gymnasium style): a changed terrain or physics is a new version; the old one stays
+as it was, so its collections and studies reproduce.
+
+- **v0**: the first worlds. The rover's wheels are velocity motors (150 N*m, speed reached
+  at once), so every drive starts with about a second of wheel spin on 1.62 m/s^2, and a
+  zero command creeps at 0.008-0.014 m/s on 20-25 deg slopes; no wait after a drop.
+- **v1**: the same terrain with :data:`EFFORT_ROVER` (an effort-limited drive with a
+  speed ramp and a holding brake) and the thesis's 5 s wait after a drop before the
+  settle checks (``settle_wait_s``).
+"""
+
+from __future__ import annotations
+
+from locmap.sim.registry import (
+    CraterSpec,
+    FractalSpec,
+    LandmarkSpec,
+    RadioSpec,
+    RockSpec,
+    WorldSpec,
+    register_world,
+    spec_replace,
+)
+from locmap.sim.rover import RoverParams
+
+__all__ = ["EFFORT_ROVER", "THESIS_SETTLE_WAIT_S"]
+
+#: The v1 rover: the scout's geometry and masses with an effort-limited drive. Each value
+#: is set against a cue of the thesis (measured with ``tests/sim/test_drive_physics.py``):
+EFFORT_ROVER = RoverParams(
+    drive_model="effort",
+    # Stall torque per wheel: 22 N*m is 80 N at the 0.275 m rim, below the ~105 N that a
+    # wheel's share of 260 kg at 1.62 m/s^2 holds with friction 1.0, so a loaded wheel
+    # cannot spin at the launch (the v0 150 N*m was 545 N: a second of full spin); it still
+    # climbs 25 deg (12 N*m a wheel) at about half speed.
+    max_wheel_torque_nm=22.0,
+    # The DC motor's torque falls to 0 at 7 rad/s (1.9 m/s at the rim): 22 % of the stall
+    # torque is left at the 1.5 m/s cruise, so the speed drops on slopes and over rocks and
+    # the traversal time depends on the terrain (4.6 s flat, 5.3 s at 10 deg, 7.2 s at 20
+    # deg, 9.2 s at 25 deg uphill, against 3.55-4.16 s for v0; thesis: 3-10 s).
+    motor_no_load_speed_rad_s=7.0,
+    # Commanded-speed ramp 0.75 m/s^2, below the 1.2 m/s^2 the stall torque gives on flat
+    # ground, so the wheel targets do not run ahead of the body (launch slip 0.17 m/s at
+    # most, against 1.45 m/s for v0).
+    speed_ramp_m_s2=0.75,
+    # Holding brake at a zero command: 100 N*m a wheel, 8x the 12 N*m that holds the rover
+    # on 25 deg (it rests there at < 1e-3 m/s; the v0 zero-speed motor creeps at 0.015).
+    brake_torque_nm=100.0,
+)
+
+#: The thesis's wait after the drop before the settle checks (section 5.4).
+THESIS_SETTLE_WAIT_S = 5.0
+
+
+def _v1(v0_id: str, description: str, **overrides) -> WorldSpec:
+    from locmap.sim.registry import world_spec
+
+    return spec_replace(
+        world_spec(v0_id),
+        id=v0_id.replace("-v0", "-v1"),
+        description=description,
+        rover=EFFORT_ROVER,
+        settle_wait_s=THESIS_SETTLE_WAIT_S,
+        **overrides,
+    )
+
+
+register_world(
+    WorldSpec(
+        id="lunar-v0",
+        kind="lunar",
+        size_m=(145.5, 126.0),
+        seed=1,
+        description="thesis lunar world (SRC phase 2 scale): craters and rocks",
+        z_range_m=(-3.2, 6.0),
+        collision_resolution_m=0.15,
+        fractal=FractalSpec(octaves=9, base_wavelength_m=60.0, persistence=0.5),
+        craters=CraterSpec(min_diameter_m=1.0, max_diameter_m=30.0),
+        rocks=RockSpec(max_diameter_m=1.5),
+    )
+)
+register_world(
+    WorldSpec(
+        id="mars-v0",
+        kind="mars",
+        size_m=(208.2, 188.6),
+        seed=1,
+        description="thesis martian world: a rescaled Jezero-like delta, no rocks",
+        z_range_m=(5.6, 26.0),
+        collision_resolution_m=0.2,
+        fractal=FractalSpec(octaves=7, base_wavelength_m=100.0, persistence=0.45, weight=0.35),
+        craters=CraterSpec(enabled=False),
+        rocks=RockSpec(enabled=False),
+    )
+)
+register_world(
+    WorldSpec(
+        id="lunar-small-v0",
+        kind="lunar",
+        size_m=(40.0, 40.0),
+        seed=1,
+        description="demo world: lunar features, gentler relief",
+        z_range_m=(-1.0, 1.8),
+        collision_resolution_m=0.1,
+        fractal=FractalSpec(octaves=8, base_wavelength_m=30.0, persistence=0.5),
+        craters=CraterSpec(min_diameter_m=1.0, max_diameter_m=12.0),
+        rocks=RockSpec(max_diameter_m=1.0),
+    )
+)
+register_world(
+    WorldSpec(
+        id="tiny-v0",
+        kind="lunar",
+        size_m=(12.0, 12.0),
+        seed=1,
+        description="test world: lunar features at small scale",
+        z_range_m=(-0.3, 0.5),
+        collision_resolution_m=0.05,
+        fractal=FractalSpec(octaves=6, base_wavelength_m=8.0, persistence=0.5),
+        craters=CraterSpec(min_diameter_m=0.6, max_diameter_m=3.0),
+        rocks=RockSpec(max_diameter_m=0.6),
+        landmarks=LandmarkSpec(min_rock_diameter_m=0.1),
+        radio=RadioSpec(anchors=6),
+    )
+)
+register_world(
+    WorldSpec(
+        id="flat-v0",
+        kind="flat",
+        size_m=(12.0, 12.0),
+        seed=1,
+        description="test world: flat ground at z = 0 with beacons",
+        collision_resolution_m=0.1,
+        craters=CraterSpec(enabled=False),
+        rocks=RockSpec(enabled=False),
+        landmarks=LandmarkSpec(beacons=12),
+        radio=RadioSpec(anchors=6),
+    )
+)
+
+for _v0, _text in (
+    ("lunar-v0", "thesis lunar world, v1 physics: effort-limited drive, brake, 5 s settle wait"),
+    ("mars-v0", "thesis martian world, v1 physics: effort-limited drive, brake, 5 s settle wait"),
+    ("lunar-small-v0", "demo world, v1 physics: effort-limited drive, brake, 5 s settle wait"),
+    ("tiny-v0", "test world, v1 physics: effort-limited drive, brake, 5 s settle wait"),
+):
+    register_world(_v1(_v0, _text))
