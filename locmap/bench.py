@@ -344,12 +344,17 @@ def bench_localize(
     list of dict
         One ``localize`` row per localizer: ``ms_per_step``, ``ate_rmse_m``.
     """
+    from locmap.errors import ConfigError
     from locmap.localization import available_localizers, make_localizer, run_localizer
     from locmap.metrics import ate
+    from locmap.outputs import check_seed
     from locmap.sensorlog import SensorLog, read_sensorlog
 
     if repeats is None:
         repeats = 1 if quick else 3
+    if isinstance(repeats, bool) or not isinstance(repeats, int) or repeats < 1:
+        raise ConfigError(f"repeats: expected an integer >= 1, got {repeats!r}")
+    seed = check_seed(seed, name="seed")
     if log is None:
         from locmap.testing import make_synthetic_log
 
@@ -365,7 +370,7 @@ def bench_localize(
         def run(loc=loc, last=last):
             last["traj"], _ = run_localizer(log, loc, seed=seed, progress=False)
 
-        seconds = best_of(run, max(1, repeats))
+        seconds = best_of(run, repeats)
         rows.append(
             {
                 "bench": "localize",
@@ -380,13 +385,17 @@ def bench_localize(
 
 def configure_bench_localize(parser: argparse.ArgumentParser):
     """Add the options of ``locmap bench localize``; return its handler."""
+    from locmap.arguments import positive_int
+
     parser.description = (
         "Time every localizer (or those named) over a SensorLog: best-of-N milliseconds per "
         "step and ATE RMSE, one JSON object per line. Example: locmap bench localize --log run.h5"
     )
     parser.add_argument("--log", help="SensorLog HDF5 file (default: the synthetic loop log)")
     parser.add_argument("--localizer", action="append", help="name (repeatable; default: all)")
-    parser.add_argument("--repeats", type=int, help="runs per localizer (3; 1 with --quick)")
+    parser.add_argument(
+        "--repeats", type=positive_int, help="runs per localizer (3; 1 with --quick)"
+    )
     parser.add_argument("--quick", action="store_true", help="a short log and one repeat")
 
     def run(args: argparse.Namespace) -> int:

@@ -23,6 +23,9 @@ number of workers::
 ``fn`` and the items must be picklable for the process backends (cloudpickle handles
 lambdas and closures; functions defined in importable modules are sent by reference).
 
+Warnings: loky's notice that it replaced a worker whose memory grew (not an error, and
+nothing a user can act on) is filtered while a joblib pool runs; see ``_run_joblib``.
+
 Threads: this module changes no global state. joblib's loky workers limit the BLAS/OpenMP
 threads of each worker to about ``cpu_count // workers``, and Dask's nanny starts workers
 with ``OMP_NUM_THREADS=1`` (``distributed.nanny.pre-spawn-environ``), so neither
@@ -202,22 +205,44 @@ def _run_serial(fn, items, progress, desc):
     return results
 
 
+#: The start of the warning loky gives when it replaces a worker (see _run_joblib).
+_LOKY_WORKER_RESTART = "A worker stopped while some jobs were given to the executor"
+
+
 def _run_joblib(fn, items, workers, progress, desc):
+    import warnings
+
     from joblib import Parallel, delayed
 
     # "generator" (not "generator_unordered") yields in input order, which is the order
     # the results are returned in; the bar may lag behind finished tasks, never run ahead.
     parallel = Parallel(n_jobs=workers, backend="loky", return_as="generator")
     results = []
-    with _progress_bar(progress, len(items), desc) as bar:
-        outputs = parallel(delayed(fn)(item) for item in items)
-        try:
-            for result in outputs:
-                results.append(result)
-                bar.update(1)
-        finally:
-            # An early exit (error, Ctrl-C) must not leave tasks running in the pool.
-            outputs.close()
+    # loky's leak guard stops a worker whose memory grew by 300 MB since its first task and
+    # starts a new one, warning "A worker stopped while some jobs were given to the
+    # executor. This can be caused by a too short worker timeout or by a memory leak." It
+    # checks between tasks, after the result was sent: nothing is lost or run twice. Our
+    # tasks grow that much without leaking (a study chain imports torch, Open3D or gtsam
+    # on first use; strip templates are cached up to 160 MB), and a user can do nothing
+    # about the message. The guard's threshold is a private constant of loky's worker
+    # module, so the message can only be filtered: exactly this one, from loky, while this
+    # pool runs (the filters are restored afterwards).
+    with warnings.catch_warnings():
+        warnings.filterwarnings(
+            "ignore",
+            message=_LOKY_WORKER_RESTART,
+            category=UserWarning,
+            module=r"joblib\.externals\.loky\.",
+        )
+        with _progress_bar(progress, len(items), desc) as bar:
+            outputs = parallel(delayed(fn)(item) for item in items)
+            try:
+                for result in outputs:
+                    results.append(result)
+                    bar.update(1)
+            finally:
+                # An early exit (error, Ctrl-C) must not leave tasks running in the pool.
+                outputs.close()
     return results
 
 

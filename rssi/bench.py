@@ -19,7 +19,7 @@ import os
 import tempfile
 from pathlib import Path
 
-__all__ = ["QUICK", "bench_rssi", "datasets_dir", "quick_config"]
+__all__ = ["QUICK", "bench_rssi", "datasets_dir", "default_out_dir", "quick_config"]
 
 #: The smoke sizes of ``quick`` (fields of :class:`rssi.benchmark.BenchConfig`).
 QUICK = {
@@ -36,6 +36,11 @@ def datasets_dir() -> Path:
     """The shared data sets folder: ``$LOCMAP_DATASETS``, else ``../shared/datasets``."""
     env = os.environ.get("LOCMAP_DATASETS")
     return Path(env) if env else Path("..") / "shared" / "datasets"
+
+
+def default_out_dir() -> Path:
+    """The standard benchmark's folder: ``$LOCMAP_BENCH_OUT``, else ``results/bench_rssi``."""
+    return Path(os.environ.get("LOCMAP_BENCH_OUT") or Path("results") / "bench_rssi")
 
 
 def _targets(rows: list[dict]) -> dict:
@@ -89,7 +94,8 @@ def bench_rssi(
         The settings (default: the full benchmark, or :data:`QUICK` with ``quick``).
     out_dir : path, optional
         Folder for the convergence PNGs and the tables (``$LOCMAP_BENCH_OUT``, else
-        ``results/bench_rssi``).
+        ``results/bench_rssi``); replaced as a whole, and only when every data set was
+        scored.
     datasets : path, optional
         Folder holding ``wifi_localization.txt`` (default: :func:`datasets_dir`).
 
@@ -99,22 +105,31 @@ def bench_rssi(
         The UCI rows (or a ``rssi_dataset`` row saying it was skipped), the BLE rows, and a
         last ``rssi_targets`` row.
     """
-    from rssi.benchmark import BenchConfig, run_benchmark
-    from rssi.datasets import read_ble_ibeacon, synthetic_ble, write_ble_ibeacon
+    from locmap.outputs import StagedOutputs
+    from rssi.benchmark import BenchConfig, check_benchmark_data, run_benchmark
+    from rssi.datasets import read_ble_ibeacon, read_dataset, synthetic_ble, write_ble_ibeacon
 
     cfg = config if config is not None else BenchConfig(**(QUICK if quick else {}))
-    if out_dir is None:
-        out_dir = os.environ.get("LOCMAP_BENCH_OUT", Path("results") / "bench_rssi")
+    cfg.validate()
+    out_dir = default_out_dir() if out_dir is None else Path(out_dir)
     rows: list[dict] = []
     uci = Path(datasets if datasets is not None else datasets_dir()) / "wifi_localization.txt"
-    if uci.is_file():
-        rows += run_benchmark(uci, "uci-wifi", config=cfg, out_dir=out_dir)["rows"]
-    else:
-        rows.append({"bench": "rssi_dataset", "skipped": f"{uci} not found"})
-    with tempfile.TemporaryDirectory() as tmp:
+    # both data sets are read and checked before either is scored, and the folder is
+    # replaced only when both succeeded (a failure keeps the earlier results)
+    with tempfile.TemporaryDirectory() as tmp, StagedOutputs() as staged:
+        sets = []
+        if uci.is_file():
+            sets.append(read_dataset(uci, "uci-wifi"))
         ds = synthetic_ble(seed=0)
         path = write_ble_ibeacon(Path(tmp) / "synthetic_ble.csv", ds.X, ds.labels, ds.dates)
-        rows += run_benchmark(read_ble_ibeacon(path), config=cfg, out_dir=out_dir)["rows"]
+        sets.append(read_ble_ibeacon(path))
+        for data in sets:
+            check_benchmark_data(data, cfg)
+        folder = staged.dir(out_dir)
+        if not uci.is_file():
+            rows.append({"bench": "rssi_dataset", "skipped": f"{uci} not found"})
+        for data in sets:
+            rows += run_benchmark(data, config=cfg, out_dir=folder)["rows"]
     rows.append(_targets(rows))
     return rows
 

@@ -31,7 +31,14 @@ from locmap.errors import ConfigError, InputError
 from rssi.datasets import RSSIDataset, read_dataset
 from rssi.methods import RSSI_METHODS, method_names
 
-__all__ = ["BenchConfig", "bench_methods", "cell_split", "format_table", "run_benchmark"]
+__all__ = [
+    "BenchConfig",
+    "bench_methods",
+    "cell_split",
+    "check_benchmark_data",
+    "format_table",
+    "run_benchmark",
+]
 
 
 def _bench_table() -> dict[str, str]:
@@ -67,7 +74,8 @@ class BenchConfig:
     Attributes
     ----------
     folds : int
-        k of the (stratified) k-fold cross-validation.
+        k of the (stratified) k-fold cross-validation, >= 2; every class needs at least k
+        samples (:func:`check_benchmark_data`: no silent fallback to fewer folds).
     seed : int
         Fixes the folds and every estimator's random_state.
     methods : tuple of str
@@ -106,21 +114,60 @@ class BenchConfig:
     regression: bool = True
 
     def validate(self) -> None:
-        """Check the settings; raise ConfigError naming the bad one."""
+        """Check the settings and every method's estimator; raise ConfigError naming the bad one.
+
+        The estimators are built (not fitted) with the benchmark's parameters and their
+        parameter checks run, so that a bad combination (EP-FPG's ELM seeds in a too small
+        swarm) fails before the first method trains.
+        """
+        from locmap.outputs import check_seed
+        from rssi.methods import validate_estimator
+
         known = bench_methods()
-        bad = [m for m in self.methods if m not in known]
-        if bad or not self.methods:
+        methods = () if isinstance(self.methods, str) else tuple(self.methods)
+        bad = [m for m in methods if m not in known]
+        if bad or not methods:
             raise ConfigError(f"methods: unknown {bad}; choose from {', '.join(known)}")
-        for name in ("folds", "n_particles", "max_iter", "n_hidden", "elm_hidden", "bp_epochs"):
-            v = getattr(self, name)
-            if not isinstance(v, int) or v < (2 if name in ("folds", "n_particles") else 1):
-                raise ConfigError(f"{name}: expected a positive integer, got {v!r}")
+        for name, low in _INT_FIELDS:
+            _check_int_field(name, getattr(self, name), low)
         for name in ("epfpg_hidden", "epfpg_iter"):
             v = getattr(self, name)
-            if v is not None and (not isinstance(v, int) or isinstance(v, bool) or v < 1):
-                raise ConfigError(f"{name}: expected a positive integer or None, got {v!r}")
-        if not isinstance(self.rf_trees, int) or self.rf_trees < 1:
-            raise ConfigError(f"rf_trees: expected a positive integer, got {self.rf_trees!r}")
+            if v is not None:
+                _check_int_field(name, v, 1, " or None")
+        check_seed(self.seed, name="seed")
+        v = self.fill_dbm
+        if (
+            isinstance(v, bool)
+            or not isinstance(v, int | float | np.floating)
+            or not np.isfinite(v)
+        ):
+            raise ConfigError(f"fill_dbm: expected a finite number (dBm), got {v!r}")
+        if not isinstance(self.regression, bool | np.bool_):
+            raise ConfigError(f"regression: expected True or False, got {self.regression!r}")
+        for method in methods:
+            for task in ("classification", "regression"):
+                if _meta(method)["classifier" if task == "classification" else "regressor"]:
+                    try:
+                        validate_estimator(_make(method, task, self, int(self.seed)))
+                    except ConfigError as exc:
+                        raise ConfigError(f"{method}: {exc}") from None
+
+
+#: Integer settings of :class:`BenchConfig` and their smallest values.
+_INT_FIELDS = (
+    ("folds", 2),
+    ("n_particles", 2),
+    ("max_iter", 1),
+    ("n_hidden", 1),
+    ("elm_hidden", 1),
+    ("bp_epochs", 1),
+    ("rf_trees", 1),
+)
+
+
+def _check_int_field(name: str, v, low: int, extra: str = "") -> None:
+    if isinstance(v, bool) or not isinstance(v, int | np.integer) or v < low:
+        raise ConfigError(f"{name}: expected an integer >= {low}{extra}, got {v!r}")
 
 
 def _make(method: str, task: str, cfg: BenchConfig, seed: int):
@@ -185,15 +232,73 @@ def _fit_score(est, method, task, X, y, tr, te):
 
 
 def _splits(task: str, y, folds: int, seed: int):
+    """Stratified k-fold (classification) or k-fold splits; see :func:`check_benchmark_data`."""
     from sklearn.model_selection import KFold, StratifiedKFold
 
     if task == "classification":
-        _, counts = np.unique(y, return_counts=True)
-        k = min(folds, int(counts.min()))
-        if k < 2:
-            raise InputError("classification: every class needs at least 2 samples")
-        return list(StratifiedKFold(k, shuffle=True, random_state=seed).split(np.zeros(len(y)), y))
+        split = StratifiedKFold(folds, shuffle=True, random_state=seed)
+        return list(split.split(np.zeros(len(y)), y))
     return list(KFold(folds, shuffle=True, random_state=seed).split(np.zeros(len(y))))
+
+
+def check_benchmark_data(ds: RSSIDataset, cfg: BenchConfig, name: str | None = None) -> None:
+    """Refuse a data set the benchmark cannot score with ``cfg``, naming the minimum.
+
+    Stratified k-fold puts every class in every fold: it needs at least 2 classes and at
+    least ``folds`` samples of each (no fallback to fewer folds, so that the rows' protocol
+    ``stratified-<k>-fold`` is what ran). kNN needs at least ``n_neighbors`` samples in
+    every training fold.
+
+    Raises
+    ------
+    InputError
+        One line: what the data has and what it needs.
+    """
+    name = name or _dataset_name(ds)
+    labels, counts = np.unique(ds.labels, return_counts=True)
+    if labels.size == 0:
+        raise InputError(f"{name}: the data set has no rows")
+    if labels.size < 2:
+        raise InputError(
+            f"{name}: classification needs at least 2 classes; all {len(ds)} rows are "
+            f"class {labels[0]}"
+        )
+    i = int(np.argmin(counts))
+    smallest, cls = int(counts[i]), labels[i]
+    if smallest < 2:
+        raise InputError(
+            f"{name}: class {cls} has 1 sample; stratified k-fold needs at least 2 samples "
+            "of every class (one for training, one for testing)"
+        )
+    if cfg.folds > smallest:
+        raise InputError(
+            f"{name}: --folds {cfg.folds} (stratified) needs at least {cfg.folds} samples "
+            f"of every class, and class {cls} has {smallest}: use --folds {smallest} or fewer"
+        )
+    knn = [m for m in cfg.methods if _meta(m)["family"] == "knn"]
+    if knn:
+        # the smallest training fold: (stratified) k-fold test folds differ in size by at
+        # most one sample, so the largest has ceil(n / k); cell-50/50 trains on
+        # ceil(c / 2) samples of each cell
+        n = len(ds)
+        n_train = n - -(-n // cfg.folds)
+        if cfg.regression and ds.xy is not None:
+            n_train = min(n_train, int(sum((c + 1) // 2 for c in counts)))
+        for m in knn:
+            k = _meta(m)["bench_params"](cfg, 0, True).get("n_neighbors", 1)
+            if k > n_train:
+                raise InputError(
+                    f"{name}: {m}: n_neighbors={k} needs at least {k} samples in every "
+                    f"training fold, and the smallest training fold has {n_train} samples "
+                    f"({len(ds)} rows, {cfg.folds} folds): use more data or leave {m} out "
+                    "(--methods)"
+                )
+
+
+def _dataset_name(ds: RSSIDataset) -> str:
+    if ds.source and not ds.source.startswith("synthetic"):
+        return Path(ds.source).stem
+    return (ds.source or "").split("(")[0] or "data"
 
 
 def _evaluate(
@@ -407,11 +512,8 @@ def run_benchmark(
     cfg.validate()
     disable = None if progress is None else not progress
     ds = data if isinstance(data, RSSIDataset) else read_dataset(data, format or "")
-    name = (
-        Path(ds.source).stem
-        if ds.source and not ds.source.startswith("synthetic")
-        else (ds.source.split("(")[0] or "data")
-    )
+    name = _dataset_name(ds)
+    check_benchmark_data(ds, cfg, name)
     X = ds.filled(cfg.fill_dbm)
     out = Path(out_dir) if out_dir is not None else None
     rows: list[dict] = [

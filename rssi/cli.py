@@ -4,7 +4,23 @@ from __future__ import annotations
 
 import argparse
 
+from locmap.arguments import finite_float, positive_int, seed
+
 __all__ = ["configure_bench_rssi"]
+
+
+def _at_least_two(text: str) -> int:
+    """An integer >= 2 (k-fold, a swarm)."""
+    try:
+        value = int(text, 10)
+    except (TypeError, ValueError):
+        raise argparse.ArgumentTypeError(f"expected an integer >= 2, got {text!r}") from None
+    if value < 2:
+        raise argparse.ArgumentTypeError(f"expected an integer >= 2, got {value}")
+    return value
+
+
+_at_least_two.__name__ = "integer >= 2"
 
 
 def configure_bench_rssi(parser: argparse.ArgumentParser):
@@ -23,28 +39,49 @@ def configure_bench_rssi(parser: argparse.ArgumentParser):
     parser.add_argument(
         "--format", choices=("uci-wifi", "ble"), help="file format (needed with --data)"
     )
-    parser.add_argument("--out", help="folder for the PNGs, the JSON lines and the table")
-    parser.add_argument("--folds", type=int, default=10, help="k of the k-fold CV (10)")
-    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument(
+        "--out",
+        help="folder for the PNGs, the JSON lines and the table (default: none with --data; "
+        "results/bench_rssi or $LOCMAP_BENCH_OUT for the standard benchmark); written only "
+        "when the whole benchmark succeeded",
+    )
+    parser.add_argument(
+        "--force",
+        action="store_true",
+        help="replace an --out folder that already holds files (as a whole)",
+    )
+    parser.add_argument(
+        "--folds",
+        type=_at_least_two,
+        default=10,
+        help="k of the k-fold CV (10; every class needs at least k samples)",
+    )
+    parser.add_argument("--seed", type=seed, default=0)
     parser.add_argument(
         "--methods",
         help="comma-separated subset of bp,elm,fpg,epfpg,knn,rf (default: all)",
     )
-    parser.add_argument("--particles", type=int, default=200, help="FPG/EP-FPG swarm size")
+    parser.add_argument(
+        "--particles", type=_at_least_two, default=200, help="FPG/EP-FPG swarm size"
+    )
     parser.add_argument(
         "--iterations",
-        type=int,
+        type=positive_int,
         help="FPG and EP-FPG iterations (default: FPG 500, EP-FPG its own default, 3000)",
     )
     parser.add_argument(
         "--hidden",
-        type=int,
+        type=positive_int,
         help="hidden neurons of BP, FPG and EP-FPG (default: BP and FPG 20, EP-FPG 10)",
     )
-    parser.add_argument("--elm-hidden", type=int, default=100, help="hidden neurons of the ELM")
-    parser.add_argument("--epochs", type=int, default=300, help="BP epochs")
-    parser.add_argument("--trees", type=int, default=200, help="random forest trees")
-    parser.add_argument("--fill-dbm", type=float, default=-100.0, help="value for 'not heard'")
+    parser.add_argument(
+        "--elm-hidden", type=positive_int, default=100, help="hidden neurons of the ELM"
+    )
+    parser.add_argument("--epochs", type=positive_int, default=300, help="BP epochs")
+    parser.add_argument("--trees", type=positive_int, default=200, help="random forest trees")
+    parser.add_argument(
+        "--fill-dbm", type=finite_float, default=-100.0, help="value for 'not heard'"
+    )
     parser.add_argument("--no-regression", action="store_true", help="classification only")
     parser.add_argument(
         "--quick",
@@ -57,11 +94,26 @@ def configure_bench_rssi(parser: argparse.ArgumentParser):
 
 def _run(args: argparse.Namespace) -> int:
     import json
+    from pathlib import Path
 
     from locmap.errors import ConfigError
-    from rssi.bench import bench_rssi, quick_config
+    from locmap.outputs import StagedOutputs, check_output_dir
+    from rssi.bench import bench_rssi, default_out_dir, quick_config
     from rssi.benchmark import BenchConfig, format_table, run_benchmark
 
+    # the output folder first, before any data is read (the standard benchmark writes its
+    # own folder, which it may replace; an --out that holds files needs --force)
+    out = args.out if args.out is not None or args.data is not None else default_out_dir()
+    if out is not None:
+        check_output_dir(
+            out,
+            option="--out",
+            inputs={"--data": args.data},
+            force=args.force or args.out is None,
+            resume_flag=None,
+        )
+    if args.data is not None and args.format is None:
+        raise ConfigError("--data needs --format (uci-wifi or ble)")
     defaults = BenchConfig()
     methods = defaults.methods
     if args.methods is not None:
@@ -83,14 +135,17 @@ def _run(args: argparse.Namespace) -> int:
     )
     if args.quick:
         cfg = quick_config(cfg)
+    cfg.validate()
     figures: list[str] = []
     if args.data is None:
-        rows = bench_rssi(config=cfg, out_dir=args.out)
-    elif args.format is None:
-        raise ConfigError("--data needs --format (uci-wifi or ble)")
+        rows = bench_rssi(config=cfg, out_dir=out)  # writes its folder all or nothing
     else:
-        result = run_benchmark(args.data, args.format, config=cfg, out_dir=args.out)
-        rows, figures = result["rows"], result["figures"]
+        # every file goes to a temporary folder that replaces --out only on success
+        with StagedOutputs() as staged:
+            folder = staged.dir(out) if out is not None else None
+            result = run_benchmark(args.data, args.format, config=cfg, out_dir=folder)
+        rows = result["rows"]
+        figures = [str(Path(out) / Path(f).name) for f in result["figures"]]
     for row in rows:
         print(json.dumps(row), flush=True)
     if not args.no_table:

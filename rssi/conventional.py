@@ -12,14 +12,16 @@
 
 from __future__ import annotations
 
+import numbers
+
 import numpy as np
 from sklearn.base import BaseEstimator, RegressorMixin
 from sklearn.neighbors import KNeighborsClassifier, KNeighborsRegressor
-from sklearn.pipeline import make_pipeline
+from sklearn.pipeline import Pipeline
 from sklearn.preprocessing import StandardScaler
 from sklearn.utils.validation import check_is_fitted, validate_data
 
-from locmap.errors import ConfigError
+from locmap.errors import ConfigError, InputError
 from rssi.network import _check_float, _check_int
 
 __all__ = ["MultilaterationRegressor", "knn_fingerprinting", "multilaterate"]
@@ -128,13 +130,27 @@ class MultilaterationRegressor(RegressorMixin, BaseEstimator):
     def _heard(self, X: np.ndarray) -> np.ndarray:
         return np.isfinite(X) & (X > self.not_heard_dbm)
 
-    def fit(self, X, y):
-        """Estimate the path-loss model from readings ``X (N, A)`` at positions ``y (N, 2)``."""
-        a = self._anchors3()
+    def _validate_hyperparameters(self) -> None:
+        """Check every parameter but the anchors; raise ConfigError naming the bad one."""
         _check_float(self, "p0_dbm")
         _check_float(self, "exponent", 0.0, strict=True)
         _check_float(self, "receiver_height_m")
         _check_int(self, "min_anchors", 3)
+        if not isinstance(self.fit_path_loss, bool | np.bool_):
+            raise ConfigError(
+                f"MultilaterationRegressor.fit_path_loss: expected True or False, "
+                f"got {self.fit_path_loss!r}"
+            )
+        v = self.not_heard_dbm
+        if isinstance(v, bool) or not isinstance(v, numbers.Real) or np.isnan(v) or v == np.inf:
+            raise ConfigError(
+                f"MultilaterationRegressor.not_heard_dbm: expected a number (or -inf), got {v!r}"
+            )
+
+    def fit(self, X, y):
+        """Estimate the path-loss model from readings ``X (N, A)`` at positions ``y (N, 2)``."""
+        a = self._anchors3()
+        self._validate_hyperparameters()
         X, y = validate_data(
             self, X, y, dtype=np.float64, multi_output=True, ensure_all_finite="allow-nan"
         )
@@ -187,7 +203,56 @@ class MultilaterationRegressor(RegressorMixin, BaseEstimator):
         return tags
 
 
+#: What scikit-learn's kNN takes as ``weights`` (besides a callable of the distances).
+KNN_WEIGHTS = ("uniform", "distance")
+
+
+class _Fingerprinting(Pipeline):
+    """Standardised readings, then kNN: a Pipeline that refuses more neighbours than data.
+
+    scikit-learn accepts any ``n_neighbors`` in ``fit`` and fails only in ``predict``, with
+    a message about ``n_samples_fit``; here ``fit`` says it in the user's terms.
+    """
+
+    def fit(self, X, y=None, **params):
+        k = self.steps[-1][1].n_neighbors
+        n = len(X)
+        if k > n:
+            raise InputError(
+                f"kNN: n_neighbors={k} is more than the {n} training fingerprints; "
+                f"use n_neighbors <= {n} or more data"
+            )
+        return super().fit(X, y, **params)
+
+
 def knn_fingerprinting(n_neighbors: int = 5, *, classifier: bool = False, weights="uniform"):
-    """k-nearest-neighbour fingerprinting: standardised RSSI, then scikit-learn's kNN."""
+    """k-nearest-neighbour fingerprinting: standardised RSSI, then scikit-learn's kNN.
+
+    Parameters
+    ----------
+    n_neighbors : int
+        Neighbours averaged (>= 1, and at most the number of training fingerprints:
+        ``fit`` refuses more with an InputError).
+    classifier : bool
+        A classifier (rooms, cells) instead of a position regressor.
+    weights : {"uniform", "distance"} or callable
+        scikit-learn's neighbour weights.
+
+    Raises
+    ------
+    ConfigError
+        A parameter out of range, named, with what it may be.
+    """
+    if isinstance(n_neighbors, bool) or not isinstance(n_neighbors, numbers.Integral):
+        raise ConfigError(f"kNN n_neighbors: expected an integer >= 1, got {n_neighbors!r}")
+    if n_neighbors < 1:
+        raise ConfigError(f"kNN n_neighbors: expected an integer >= 1, got {n_neighbors!r}")
+    if not (callable(weights) or (isinstance(weights, str) and weights in KNN_WEIGHTS)):
+        raise ConfigError(
+            f"kNN weights: expected 'uniform', 'distance' or a callable, got {weights!r}"
+        )
+    if not isinstance(classifier, bool | np.bool_):
+        raise ConfigError(f"kNN classifier: expected True or False, got {classifier!r}")
     cls = KNeighborsClassifier if classifier else KNeighborsRegressor
-    return make_pipeline(StandardScaler(), cls(n_neighbors=n_neighbors, weights=weights))
+    knn = cls(n_neighbors=int(n_neighbors), weights=weights)
+    return _Fingerprinting([("standardscaler", StandardScaler()), (cls.__name__.lower(), knn)])

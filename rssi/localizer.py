@@ -20,6 +20,7 @@ deterministic given ``random_state``.
 from __future__ import annotations
 
 import inspect
+import numbers
 import os
 from collections.abc import Callable
 from pathlib import Path
@@ -29,9 +30,10 @@ import numpy as np
 from locmap.errors import ConfigError
 from locmap.geometry import se2_compose, se2_compose_jacobians, wrap_angle
 from locmap.localization import LogStep, PoseEstimate
+from locmap.outputs import check_seed
 from locmap.sensorlog import as_noise
 from rssi.cache import cached_fix_model
-from rssi.methods import RSSI_METHODS, method_names
+from rssi.methods import RSSI_METHODS, check_method_params, method_names
 from rssi.model_files import load_fix_model, save_fix_model
 
 __all__ = [
@@ -99,8 +101,17 @@ class RSSILocalizer:
         self.name = f"rssi-{method}"
         self.method = method
         self.noise = as_noise(noise)
-        if not (0.0 < float(gate_probability) <= 1.0):
-            raise ConfigError(f"gate_probability: must be in (0, 1], got {gate_probability!r}")
+        # every setting and (when it will train) the estimator's parameters fail here,
+        # before the survey is even looked at
+        random_state = _check_settings(
+            method,
+            dict(params or {}),
+            fill_dbm=fill_dbm,
+            holdout_fraction=holdout_fraction,
+            random_state=random_state,
+            gate_probability=gate_probability,
+            train=model_path is None,
+        )
         self.gate_probability = float(gate_probability)
         if isinstance(reacquire_after, bool) or not isinstance(reacquire_after, int):
             raise ConfigError(f"reacquire_after: expected an integer, got {reacquire_after!r}")
@@ -208,6 +219,38 @@ class RSSILocalizer:
         }
 
 
+def _check_settings(
+    method: str,
+    params: dict,
+    *,
+    fill_dbm,
+    holdout_fraction,
+    random_state,
+    gate_probability,
+    train: bool = True,
+) -> int:
+    """Check a localizer's settings (and its estimator's parameters when it will train).
+
+    Returns the seed as an int; raises ConfigError naming the bad value, without training.
+    """
+    name = f"rssi-{method}"
+    g = gate_probability
+    if isinstance(g, bool) or not isinstance(g, numbers.Real) or not 0.0 < float(g) <= 1.0:
+        raise ConfigError(f"{name} gate_probability: must be in (0, 1], got {g!r}")
+    seed = check_seed(random_state, name=f"{name} random_state")
+    for field, value in (("fill_dbm", fill_dbm), ("holdout_fraction", holdout_fraction)):
+        if isinstance(value, bool) or not isinstance(value, numbers.Real) or not np.isfinite(value):
+            raise ConfigError(f"{name} {field}: expected a finite number, got {value!r}")
+    if not 0.0 < float(holdout_fraction) < 1.0:
+        raise ConfigError(f"{name} holdout_fraction: must be in (0, 1), got {holdout_fraction!r}")
+    if train:
+        try:
+            check_method_params(method, params, random_state=seed)
+        except ConfigError as exc:
+            raise ConfigError(f"{name}: {exc}") from None
+    return seed
+
+
 # ---------------------------------------------------------------------------------------
 # registered factories (keyword parameters only, TOML-friendly values)
 
@@ -254,13 +297,31 @@ def localizer_factory(method: str) -> Callable[..., RSSILocalizer]:
         [inspect.Parameter(n, inspect.Parameter.KEYWORD_ONLY, default=d) for n, d in fields]
     )
 
-    def factory(**kwargs) -> RSSILocalizer:
-        bound = signature.bind(**kwargs)
+    def arguments(kwargs: dict) -> tuple[dict, dict]:
+        try:
+            bound = signature.bind(**kwargs)
+        except TypeError as exc:
+            raise ConfigError(f"rssi-{method}: {exc}") from None
         bound.apply_defaults()
         a = bound.arguments
         params = {name: a[name] for name in estimator_defaults}
-        if hook is not None:
-            params = hook(params)
+        return a, (hook(params) if hook is not None else params)
+
+    def check_params(**kwargs) -> None:
+        """Check the parameters without training (ConfigError naming the bad one)."""
+        a, params = arguments(kwargs)
+        _check_settings(
+            method,
+            params,
+            fill_dbm=a["fill_dbm"] if fill else _FILL[1],
+            holdout_fraction=a["holdout_fraction"],
+            random_state=a["random_state"],
+            gate_probability=a["gate_probability"],
+            train=a["model_path"] is None,
+        )
+
+    def factory(**kwargs) -> RSSILocalizer:
+        a, params = arguments(kwargs)
         return RSSILocalizer(
             method,
             params=params,
@@ -278,6 +339,7 @@ def localizer_factory(method: str) -> Callable[..., RSSILocalizer]:
     factory.__name__ = factory.__qualname__ = f"rssi_{method}"
     factory.__module__ = __name__
     factory.family = "rssi"  # the line of a study's plots (locmap.localization.localizer_family)
+    factory.check_params = check_params  # what a study checks before any work
     factory.__doc__ = (meta.get("localizer_summary") or f"RSSI fixes by {method}.") + (
         _FACTORY_DOC.format(names=", ".join(estimator_defaults))
     )

@@ -52,7 +52,14 @@ from collections.abc import Callable
 from locmap.errors import ConfigError
 from locmap.registry import Registry, resolve_reference
 
-__all__ = ["RSSI_METHODS", "method_names", "network_class", "register_method"]
+__all__ = [
+    "RSSI_METHODS",
+    "check_method_params",
+    "method_names",
+    "network_class",
+    "register_method",
+    "validate_estimator",
+]
 
 #: Name -> regressor (lazy reference), with the metadata of the module docstring.
 RSSI_METHODS: Registry = Registry("RSSI method")
@@ -147,6 +154,73 @@ def network_class(class_name) -> type | None:
     return None
 
 
+def validate_estimator(est) -> None:
+    """Check an unfitted estimator's parameters as its ``fit`` would, without any data.
+
+    The estimators here follow scikit-learn and check their parameters in ``fit``; this
+    runs that check up front, so that a bad parameter fails before any training (of this
+    estimator or of anything a command does first). The networks and multilateration have
+    ``_validate_hyperparameters``; scikit-learn's own estimators (random forest) their
+    ``_validate_params``.
+
+    Raises
+    ------
+    ConfigError
+        One line naming the parameter and what it may be.
+    """
+    check = getattr(est, "_validate_hyperparameters", None)
+    if check is not None:
+        check()
+        return
+    check = getattr(est, "_validate_params", None)
+    if check is not None:
+        try:
+            check()
+        except (TypeError, ValueError) as exc:  # scikit-learn's InvalidParameterError
+            raise ConfigError(f"{type(est).__name__}: {exc}") from None
+
+
+def check_method_params(
+    name: str, params: dict, *, classifier: bool = False, random_state=0
+) -> None:
+    """Check the parameters of method ``name``'s estimator before anything is trained.
+
+    Parameters
+    ----------
+    name : str
+        A registered method.
+    params : dict
+        Its estimator's keyword parameters (without ``anchors`` and ``random_state``).
+    classifier : bool
+        Check the classifier instead of the regressor.
+    random_state : int
+        Given to seeded methods.
+
+    Raises
+    ------
+    ConfigError
+        An unknown method, a parameter the estimator does not take, or a bad value.
+    """
+    if name not in RSSI_METHODS:
+        raise ConfigError(f"unknown RSSI method {name!r}; expected one of {method_names()}")
+    meta = RSSI_METHODS.metadata(name)
+    ref = meta["classifier" if classifier else "regressor"]
+    if ref is None:
+        raise ConfigError(
+            f"RSSI method {name!r} has no {'classifier' if classifier else 'regressor'}"
+        )
+    kwargs = dict(params)
+    if meta["seeded"]:
+        kwargs["random_state"] = random_state
+    if meta["needs_anchors"]:
+        kwargs["anchors"] = None  # checked where they are known (fit)
+    try:
+        est = resolve_reference(ref)(**kwargs)
+    except TypeError as exc:
+        raise ConfigError(f"RSSI method {name!r}: {exc}") from None
+    validate_estimator(est)
+
+
 # ---------------------------------------------------------------------------------------
 # the built-in methods (the benchmark's settings take a BenchConfig)
 
@@ -186,10 +260,21 @@ def _bench_rf(cfg, seed: int, classifier: bool) -> dict:
 
 
 def _bp_hook(params: dict) -> dict:
-    import numpy as np
+    import numbers
+
+    # TOML gives a list (or one integer); anything else is left for the estimator's
+    # check to name (hidden_layer_sizes: expected a non-empty sequence of integers >= 1)
+    def whole(h):
+        return int(h) if isinstance(h, numbers.Integral) and not isinstance(h, bool) else h
 
     hidden = params["hidden_layer_sizes"]
-    return {**params, "hidden_layer_sizes": tuple(int(h) for h in np.atleast_1d(hidden))}
+    if hasattr(hidden, "tolist") and not isinstance(hidden, str):  # a numpy array or scalar
+        hidden = hidden.tolist()
+    if isinstance(hidden, numbers.Integral) and not isinstance(hidden, bool):
+        hidden = (hidden,)
+    if isinstance(hidden, list | tuple):
+        hidden = tuple(whole(h) for h in hidden)
+    return {**params, "hidden_layer_sizes": hidden}
 
 
 register_method(

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import argparse
 
+from locmap.arguments import positive_int, seed
+
 __all__ = ["add_study_arguments", "configure_study", "run_from_args"]
 
 
@@ -15,14 +17,27 @@ def add_study_arguments(p: argparse.ArgumentParser, *, config_required: bool) ->
         help="study TOML (data/configs/study-*.toml)"
         + ("" if config_required else "; default: the built-in study-demo"),
     )
-    p.add_argument("--results", default="results", help="results folder (default: results)")
+    p.add_argument(
+        "--results",
+        default="results",
+        help="results folder (default: results): the study writes only <results>/<name>/ "
+        "and the stage cache <results>/cache/ in it; an earlier run's folders continue",
+    )
     p.add_argument(
         "--cache", help="stage cache folder (default: <results>/cache, shared by studies)"
     )
+    p.add_argument(
+        "--force",
+        action="store_true",
+        help="write into a <results>/<name>/ folder that is not a study's results, or a "
+        "cache folder that holds files (only the study's own files are replaced)",
+    )
     p.add_argument("--set", action="append", metavar="KEY=VALUE", help="override a config key")
-    p.add_argument("--workers", type=int, help="processes (overrides the config's workers)")
+    p.add_argument(
+        "--workers", type=positive_int, help="processes (overrides the config's workers)"
+    )
     p.add_argument("--scheduler", help="Dask scheduler address, or 'local-cluster' (overrides)")
-    p.add_argument("--seed", type=int, action="append", help="seed(s) (overrides seeds)")
+    p.add_argument("--seed", type=seed, action="append", help="seed(s) (overrides seeds)")
 
 
 def configure_study(parser: argparse.ArgumentParser):
@@ -39,8 +54,8 @@ def configure_study(parser: argparse.ArgumentParser):
 def run_from_args(args: argparse.Namespace) -> int:
     """Run the study the parsed arguments name, print its summary; returns the exit code."""
     from locmap.config import from_dict, load_config, parse_override, replace
-    from locmap.study.config import StudyConfig
-    from locmap.study.run import run_study
+    from locmap.study.config import StudyConfig, resolve_study
+    from locmap.study.run import check_results_dir, run_study
 
     config = load_config(args.config, StudyConfig) if args.config else from_dict(StudyConfig, {})
     overrides = dict(parse_override(item) for item in args.set or ())
@@ -52,7 +67,16 @@ def run_from_args(args: argparse.Namespace) -> int:
         overrides["seeds"] = list(args.seed)
     if overrides:
         config = replace(config, **overrides)
-    result = run_study(config, args.results, cache_dir=args.cache, progress=None)
+    # the output folders first, then every name and value of the study: all before any work
+    inputs = {"--config": args.config}
+    inputs.update(
+        {f"worlds[{i}]": w for i, w in enumerate(config.worlds) if str(w).endswith(".toml")}
+    )
+    check_results_dir(
+        args.results, config.name, cache_dir=args.cache, force=args.force, inputs=inputs
+    )
+    resolve_study(config)
+    result = run_study(config, args.results, cache_dir=args.cache, progress=None, force=args.force)
     print(result.summary)
     reused, computed = sum(result.cache_hits.values()), sum(result.cache_misses.values())
     print(

@@ -269,15 +269,12 @@ def resolve_study(config: StudyConfig) -> _Resolved:
         raise ConfigError("worlds: a study needs at least one world")
     if not config.seeds:
         raise ConfigError("seeds: a study needs at least one seed")
+    _check_numbers(config)
     if not config.localizers and not config.true_map:
         raise ConfigError("localizers: none given and true_map is false: nothing to score")
-    if config.workers < 1:
-        raise ConfigError(f"workers: expected >= 1, got {config.workers}")
     from locmap.parallel import check_scheduler
 
     check_scheduler(config.scheduler)  # a bad address fails now, not after the trials
-    if not 0.0 < config.test_fraction < 1.0:
-        raise ConfigError(f"test_fraction: expected in (0, 1), got {config.test_fraction}")
     from locmap.sim.registry import world_spec
 
     for i, w in enumerate(config.worlds):
@@ -309,6 +306,7 @@ def resolve_study(config: StudyConfig) -> _Resolved:
                 f"localizers[{i}].params: {spec.name} has no parameter(s) {extra} "
                 f"(known: {sorted(known)})"
             )
+        _check_localizer_params(i, spec)
     from locmap.sim.explore_config import ExploreConfig
     from mapping.build import MapConfig
     from traversability.data.trials import TrialParams
@@ -319,8 +317,6 @@ def resolve_study(config: StudyConfig) -> _Resolved:
     explore = from_dict(ExploreConfig, config.explore, source="explore")
     map_cfg = from_dict(MapConfig, config.map, source="map")
     trial_params = from_dict(TrialParams, config.trials.params, source="trials.params")
-    if config.trials.max_trials is not None and config.trials.max_trials < 1:
-        raise ConfigError(f"trials.max_trials: expected >= 1, got {config.trials.max_trials}")
     for i, b in enumerate(config.baselines):
         if b not in BASELINES:
             raise UnknownNameError(
@@ -357,3 +353,65 @@ def resolve_study(config: StudyConfig) -> _Resolved:
     # the resolved configs are hashed into the cache keys: make sure they serialise
     to_dict(explore), to_dict(map_cfg), to_dict(trial_params)
     return _Resolved(config, explore, map_cfg, trial_params, train)
+
+
+def _check_int(name: str, value, low: int, none_ok: bool = False) -> None:
+    if value is None and none_ok:
+        return
+    if isinstance(value, bool) or not isinstance(value, int) or value < low:
+        extra = " or None" if none_ok else ""
+        raise ConfigError(f"{name}: expected an integer >= {low}{extra}, got {value!r}")
+
+
+def _check_numbers(config: StudyConfig) -> None:
+    """Every seed and number of the study, with its field's name and its range."""
+    import math
+
+    from locmap.outputs import check_seed
+
+    if config.name == "cache":
+        raise ConfigError(
+            "name: 'cache' is the stage cache's folder in the results folder; choose another name"
+        )
+    seen: set[int] = set()
+    for i, s in enumerate(config.seeds):
+        s = check_seed(s, name=f"seeds[{i}]")
+        if s in seen:
+            raise ConfigError(f"seeds: {s} is repeated (each seed is one exploration log)")
+        seen.add(s)
+    check_seed(config.split_seed, name="split_seed")
+    _check_int("workers", config.workers, 1)
+    _check_int("trials.max_trials", config.trials.max_trials, 1, none_ok=True)
+    _check_int("trials.shard_size", config.trials.shard_size, 1)
+    if not isinstance(config.true_map, bool):
+        raise ConfigError(f"true_map: expected True or False, got {config.true_map!r}")
+    for name, low, high in (("test_fraction", 0.0, 1.0), ("region_block_m", 0.0, None)):
+        v = getattr(config, name)
+        ok = isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v)
+        if not ok or not low < v or (high is not None and not v < high):
+            what = "a number in (0, 1)" if high is not None else "a finite number > 0"
+            raise ConfigError(f"{name}: expected {what}, got {v!r}")
+    if config.strip_method not in ("bilinear", "clough-tocher"):
+        raise ConfigError(
+            f"strip_method: expected 'bilinear' or 'clough-tocher', got {config.strip_method!r}"
+        )
+    if config.split not in ("stratified", "region"):
+        raise ConfigError(f"split: expected 'stratified' or 'region', got {config.split!r}")
+
+
+def _check_localizer_params(i: int, spec: LocalizerSpec) -> None:
+    """The values of a localizer's parameters, where its factory can check them up front.
+
+    A factory may carry ``check_params(**params)`` (the ``rssi-*`` factories do): it raises
+    ConfigError for a value it would refuse, without building anything, so that a bad value
+    fails now and not after the trials and the exploration.
+    """
+    from locmap.localization import LOCALIZERS
+
+    check = getattr(LOCALIZERS.get(spec.name), "check_params", None)
+    if check is None:
+        return
+    try:
+        check(**spec.params)
+    except ConfigError as exc:
+        raise ConfigError(f"localizers[{i}].params: {exc}") from None

@@ -34,7 +34,7 @@ from typing import Any
 
 from locmap.study.cache import StageCache
 
-__all__ = ["StudyResult", "run_study"]
+__all__ = ["StudyResult", "check_results_dir", "run_study"]
 
 from locmap.study.config import (
     TABLE_COLUMNS,
@@ -193,6 +193,95 @@ def _merge_tasks(method_rows: list[dict]) -> list[dict]:
     return list(merged.values())
 
 
+# ------------------------------------------------------------------------- the results folder
+
+#: The stage cache's folder inside a results folder (unless ``cache_dir`` says otherwise).
+CACHE_FOLDER = "cache"
+
+
+def _loose_files(folder: Path) -> list[str]:
+    """Names of the entries of ``folder`` that are not folders (hidden names left out)."""
+    return sorted(p.name for p in folder.iterdir() if not p.name.startswith(".") and not p.is_dir())
+
+
+def _listed(names: list[str]) -> str:
+    return ", ".join(names[:3]) + (f" and {len(names) - 3} more" if len(names) > 3 else "")
+
+
+def check_results_dir(
+    results_dir: str | os.PathLike,
+    name: str,
+    *,
+    cache_dir: str | os.PathLike | None = None,
+    force: bool = False,
+    inputs=(),
+) -> Path:
+    """Check before any work that a study can write its folder and its cache.
+
+    A results folder is a container: the study writes only its own folder
+    ``<results>/<name>/`` and the stage cache (``<results>/cache/`` unless ``cache_dir``)
+    in it, and leaves everything else there alone (other studies, benchmark folders, the
+    user's configs). A study continues in place in its own folder and cache (that is how
+    it resumes). Refused, in one line naming the path: a study folder or cache that is a
+    file, lies under a file, is not writable, holds an input or lies inside one; and,
+    without ``force``, a study folder that holds files but no ``config.resolved.toml``
+    (not a study's results) or a cache folder that holds files (a stage cache holds one
+    folder per stage).
+
+    Parameters
+    ----------
+    results_dir : path
+    name : str
+        The study's name (its folder ``results_dir/name``).
+    cache_dir : path, optional
+        The stage cache (default ``results_dir/cache``).
+    force : bool
+        Write into such folders anyway (the study replaces only its own files).
+    inputs : mapping or iterable of paths
+        The study's input files (its config, world files).
+
+    Returns
+    -------
+    Path
+        ``results_dir / name``, where the study's files go.
+
+    Raises
+    ------
+    OutputPathError
+    """
+    from locmap.config import RESOLVED_CONFIG_NAME
+    from locmap.errors import OutputPathError
+    from locmap.outputs import check_output_dir
+
+    def check(path: Path, option: str) -> Path:
+        return check_output_dir(path, option=option, inputs=inputs, resume=True, resume_flag=None)
+
+    results = Path(results_dir)
+    out = check(results / name, "--results")
+    if cache_dir is not None:
+        cache, cache_option = check(Path(cache_dir), "--cache"), "--cache"
+    else:
+        cache, cache_option = check(results / CACHE_FOLDER, "--results"), "--results"
+    if not force and out.is_dir() and any(out.iterdir()):
+        if not (out / RESOLVED_CONFIG_NAME).is_file():
+            raise OutputPathError(
+                f"holds files but no {RESOLVED_CONFIG_NAME}, so it is not this study's "
+                "results; choose another --results folder or study name, or pass --force "
+                "to write the study's files into it",
+                path=out,
+                option="--results",
+            )
+    loose = [] if force or not cache.is_dir() else _loose_files(cache)
+    if loose:
+        raise OutputPathError(
+            f"holds files ({_listed(loose)}), so it is not a stage cache (one folder per "
+            "stage); choose another folder, or pass --force",
+            path=cache,
+            option=cache_option,
+        )
+    return out
+
+
 # ------------------------------------------------------------------------------- the study
 
 
@@ -202,8 +291,14 @@ def run_study(
     *,
     cache_dir: str | os.PathLike | None = None,
     progress: bool | None = None,
+    force: bool = False,
 ) -> StudyResult:
     """Run a study (or resume it), write its table, summary and plots.
+
+    The folders are checked (:func:`check_results_dir`) and the configuration resolved
+    before any work. The study's files (``config.resolved.toml``, ``table.csv``,
+    ``timings.csv``, ``summary.md`` and the plots) replace the earlier ones together, only
+    when all of them were made: a failure leaves the earlier results as they were.
 
     Parameters
     ----------
@@ -215,23 +310,22 @@ def run_study(
         Stage cache (default ``results_dir/cache``, shared by the studies there).
     progress : bool, optional
         Progress bars; default: when stderr is a terminal.
+    force : bool
+        See :func:`check_results_dir`.
 
     Returns
     -------
     StudyResult
     """
-    from locmap.config import save_resolved_config
     from locmap.parallel import map_tasks
 
     t_start = time.perf_counter()
     config = config or StudyConfig()
     res = resolve_study(config)  # every name and parameter is checked before any work
+    out = check_results_dir(results_dir, config.name, cache_dir=cache_dir, force=force)
     show = _progress_on(progress)
-    out = Path(results_dir) / config.name
-    out.mkdir(parents=True, exist_ok=True)
-    cache = StageCache(cache_dir if cache_dir is not None else Path(results_dir) / "cache")
+    cache = StageCache(cache_dir if cache_dir is not None else Path(results_dir) / CACHE_FOLDER)
     cache.clean_partial()
-    save_resolved_config(config, out)
     hits, misses = Counter(), Counter()
     serial = config.workers == 1 and config.scheduler is None
     chains: list[_Chain] = []
@@ -292,26 +386,9 @@ def run_study(
         hits.update(o["hits"])
         misses.update(o["misses"])
     rows = [{c: r.get(c) for c in TABLE_COLUMNS} for r in rows]
-    from locmap.study import report as study_report
-
-    files = {"config": out / "config.resolved.toml"}
-    files["table"] = study_report.write_csv(out / "table.csv", rows, TABLE_COLUMNS)
-    files["timings"] = study_report.write_csv(out / "timings.csv", timings)
-    summary = study_report.summary_markdown(rows, config)
-    files["plots"] = study_report.write_plots(out, rows, outcomes, worlds_info, config)
+    files = _write_outputs(out, config, rows, timings, outcomes, worlds_info, hits, misses, t_start)
     seconds = time.perf_counter() - t_start
-    cache_line = (
-        f"cache: {sum(hits.values())} stages reused, {sum(misses.values())} computed "
-        f"({json.dumps(dict(sorted(misses.items())))} computed)"
-    )
-    from locmap._io import atomic_write_text
-
-    atomic_write_text(
-        out / "summary.md",
-        f"# Study {config.name}\n\n{summary}\n\n{cache_line}; {seconds:.0f} s.\n\n"
-        + "".join(f"![{k}]({Path(v).name})\n" for k, v in files["plots"].items()),
-    )
-    files["summary"] = out / "summary.md"
+    summary = files.pop("summary_text")
     return StudyResult(
         rows=rows,
         out_dir=out,
@@ -321,6 +398,55 @@ def run_study(
         cache_misses=dict(misses),
         seconds=seconds,
     )
+
+
+def _write_outputs(out: Path, config, rows, timings, outcomes, worlds_info, hits, misses, t_start):
+    """Write the study's files all or nothing; returns their final paths (and the summary).
+
+    Everything is made first in temporaries beside the targets (the plots in a scratch
+    folder), and moved into place together only when all of them succeeded.
+    """
+    import shutil
+    import tempfile
+
+    from locmap._io import atomic_write_text
+    from locmap.config import RESOLVED_CONFIG_NAME, save_resolved_config
+    from locmap.outputs import StagedOutputs
+    from locmap.study import report as study_report
+
+    out.parent.mkdir(parents=True, exist_ok=True)
+    scratch = Path(tempfile.mkdtemp(prefix=f".{config.name}.plots-", dir=out.parent))
+    try:
+        with StagedOutputs() as staged:
+            files: dict[str, Any] = {}
+            for key, name in (("config", RESOLVED_CONFIG_NAME), ("table", "table.csv")):
+                files[key] = out / name
+            save_resolved_config(config, staged.file(files["config"]))
+            study_report.write_csv(staged.file(files["table"]), rows, TABLE_COLUMNS)
+            files["timings"] = out / "timings.csv"
+            study_report.write_csv(staged.file(files["timings"]), timings)
+            summary = study_report.summary_markdown(rows, config)
+            plots = study_report.write_plots(scratch, rows, outcomes, worlds_info, config)
+            files["plots"] = {}
+            for key, path in plots.items():
+                final = out / Path(path).name
+                os.replace(path, staged.file(final))
+                files["plots"][key] = final
+            seconds = time.perf_counter() - t_start
+            cache_line = (
+                f"cache: {sum(hits.values())} stages reused, {sum(misses.values())} computed "
+                f"({json.dumps(dict(sorted(misses.items())))} computed)"
+            )
+            files["summary"] = out / "summary.md"
+            atomic_write_text(
+                staged.file(files["summary"]),
+                f"# Study {config.name}\n\n{summary}\n\n{cache_line}; {seconds:.0f} s.\n\n"
+                + "".join(f"![{k}]({Path(v).name})\n" for k, v in files["plots"].items()),
+            )
+    finally:
+        shutil.rmtree(scratch, ignore_errors=True)
+    files["summary_text"] = summary
+    return files
 
 
 def _say(show: bool, text: str) -> None:
