@@ -257,6 +257,15 @@ class StagedOutputs:
         target = Path(path)
         self._make_parent(target)
         tmp = Path(tempfile.mkdtemp(prefix=f".{target.name}.", dir=target.parent))
+        # mkdtemp makes it private (0700); it gets the mode of the folder it replaces, or
+        # the one a new folder would get
+        try:
+            mode = stat.S_IMODE(os.stat(target).st_mode)
+        except FileNotFoundError:
+            umask = os.umask(0)
+            os.umask(umask)
+            mode = 0o777 & ~umask
+        os.chmod(tmp, mode)
         self._staged.append((tmp, target, True))
         return tmp
 

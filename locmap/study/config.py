@@ -100,11 +100,15 @@ class TrialsConfig:
         Fields of :class:`traversability.data.trials.TrialParams`.
     shard_size : int
         Trials per resumable shard.
+    keep_settle_failed : bool
+        Keep the starts that never settled in the strip datasets, as negatives; by default
+        they are left out, as the thesis abandons them (they stay in the TrialSet).
     """
 
     max_trials: int | None = None
     params: dict[str, Any] = field(default_factory=dict)
     shard_size: int = 64
+    keep_settle_failed: bool = False
 
 
 #: The localizers of the demo study (study-demo.toml spells the same out).
@@ -385,6 +389,11 @@ def _check_numbers(config: StudyConfig) -> None:
     _check_int("trials.shard_size", config.trials.shard_size, 1)
     if not isinstance(config.true_map, bool):
         raise ConfigError(f"true_map: expected True or False, got {config.true_map!r}")
+    if not isinstance(config.trials.keep_settle_failed, bool):
+        raise ConfigError(
+            "trials.keep_settle_failed: expected True or False, "
+            f"got {config.trials.keep_settle_failed!r}"
+        )
     for name, low, high in (("test_fraction", 0.0, 1.0), ("region_block_m", 0.0, None)):
         v = getattr(config, name)
         ok = isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v)

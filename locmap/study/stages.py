@@ -217,6 +217,7 @@ def _stage_strips(
         "trials": trials_dir.name,
         "method": res.config.strip_method,
         "truth_strips": truth_strips_dir.name if truth_strips_dir is not None else None,
+        "keep_settle_failed": res.config.trials.keep_settle_failed,
     }
 
     def compute(folder: Path):
@@ -236,6 +237,7 @@ def _stage_strips(
             map_id=map_dir.name,
             localizer=label,
             workers=workers,
+            keep_settle_failed=res.config.trials.keep_settle_failed,
         )
         seconds = time.perf_counter() - t0
         write_strip_dataset(folder / "strips.h5", ds)

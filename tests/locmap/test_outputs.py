@@ -185,3 +185,17 @@ def test_one_line_parser_errors(capsys):
     assert info.value.code == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and err.startswith("locmap x: error: argument --seed:")
+
+
+def test_a_staged_folder_gets_a_usual_mode(tmp_path):
+    old = tmp_path / "old"
+    old.mkdir()
+    os.chmod(old, 0o750)
+    with StagedOutputs() as outputs:
+        outputs.dir(old)
+        outputs.dir(tmp_path / "new")
+    new = tmp_path / "new"
+    assert oct(os.stat(old).st_mode & 0o777) == oct(0o750)
+    umask = os.umask(0)
+    os.umask(umask)
+    assert oct(os.stat(new).st_mode & 0o777) == oct(0o777 & ~umask)

@@ -202,17 +202,88 @@ class LinearCalibration(RegressorMixin, BaseEstimator):
         return self.a_ * f + self.b_
 
 
-def _mlp_kwargs(est) -> dict:
-    return {
-        "hidden_layer_sizes": tuple(est.hidden_layer_sizes),
-        "alpha": est.alpha,
-        "max_iter": est.max_iter,
-        "early_stopping": est.early_stopping,
-        "random_state": est.random_state,
-    }
+def _early_stopping_note(y, *, classifier: bool) -> str | None:
+    """Why early stopping cannot run on a fit set with labels or targets ``y`` (None: it can).
+
+    scikit-learn holds out ``ceil(0.1 n)`` samples (its ``validation_fraction``; 2 at
+    least; a classifier's stratified: 2 members of each class, 2 samples per part). Rather
+    than its "least populated class" error the MLP then trains on all samples for
+    ``max_iter`` epochs.
+    """
+    n = len(y)
+    n_val = -(-n // 10)
+    if classifier:
+        failed = int((~np.asarray(y, bool)).sum())
+        if min(failed, n - failed) >= 2 and n_val >= 2 and n - n_val >= 2:
+            return None
+        what = f"{n} strips, {failed} failed: its 10 % validation part needs 2 of each class"
+    elif n_val >= 2:
+        return None
+    else:
+        what = f"{n} successful strips: its 10 % validation part needs 2 or more"
+    return f"early stopping off ({what}); trained for max_iter epochs"
 
 
-class UPDClassifier(ClassifierMixin, BaseEstimator):
+def _is_count(v) -> bool:
+    return isinstance(v, (int, np.integer)) and not isinstance(v, bool) and v >= 1
+
+
+class _UPDBase(BaseEstimator):
+    """The parameters and the fit checks shared by :class:`UPDClassifier` and the regressor."""
+
+    def __init__(
+        self,
+        hidden_layer_sizes=(1000, 1000),
+        alpha: float = 1e-4,
+        max_iter: int = 200,
+        early_stopping: bool = True,
+        random_state: int | None = 0,
+    ) -> None:
+        self.hidden_layer_sizes = hidden_layer_sizes
+        self.alpha = alpha
+        self.max_iter = max_iter
+        self.early_stopping = early_stopping
+        self.random_state = random_state
+
+    def _prepare(self, X, target, *, classifier: bool):
+        """Checked features (N, 3), target (N,) and the MLP's keyword arguments."""
+        sizes = self.hidden_layer_sizes
+        if not (isinstance(sizes, (tuple, list)) and sizes and all(map(_is_count, sizes))):
+            raise ConfigError(f"hidden_layer_sizes: expected positive integers, got {sizes!r}")
+        if not _is_count(self.max_iter):
+            raise ConfigError(f"max_iter: expected an integer >= 1, got {self.max_iter!r}")
+        alpha = self.alpha
+        if not (isinstance(alpha, (int, float)) and np.isfinite(alpha) and alpha >= 0):
+            raise ConfigError(f"alpha: expected a finite number >= 0, got {self.alpha!r}")
+        f = _features(X, "upd", k=3)
+        target = np.asarray(target, bool if classifier else np.float64)
+        if target.shape != (len(f),) or len(f) == 0:
+            raise InputError(f"expected {len(f)} labels or times (1 or more), got {target.shape}")
+        self.note_ = None
+        if self.early_stopping:
+            self.note_ = _early_stopping_note(target, classifier=classifier)
+        self.early_stopping_ = bool(self.early_stopping) and self.note_ is None
+        kw = {
+            "hidden_layer_sizes": tuple(sizes),
+            "alpha": self.alpha,
+            "max_iter": self.max_iter,
+            "early_stopping": self.early_stopping_,
+            "random_state": self.random_state,
+        }
+        return f, target, kw
+
+
+def _fit_quietly(model, f, target):
+    import warnings
+
+    from sklearn.exceptions import ConvergenceWarning
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", ConvergenceWarning)
+        return model.fit(f, target)
+
+
+class UPDClassifier(ClassifierMixin, _UPDBase):
     """UPD-like classifier: overall roll, pitch and PCA roughness into an MLP (1000, 1000).
 
     Parameters
@@ -226,45 +297,36 @@ class UPDClassifier(ClassifierMixin, BaseEstimator):
 
     Attributes
     ----------
-    model_ : sklearn Pipeline (StandardScaler, MLPClassifier)
-    classes_ : array([False, True])
+    model_ : sklearn Pipeline (StandardScaler, MLPClassifier), or None
+        None when the fit set held one class only: every strip then gets that class.
+    classes_ : array([False, True]), or the one class seen
+    early_stopping_ : bool
+        Whether early stopping ran: off on fit sets too small for its stratified
+        validation part (fewer than 11 strips, or fewer than 2 of a class).
+    note_ : str or None
+        The small-data fallback taken, if any.
     """
-
-    def __init__(
-        self,
-        hidden_layer_sizes=(1000, 1000),
-        alpha: float = 1e-4,
-        max_iter: int = 200,
-        early_stopping: bool = True,
-        random_state: int | None = 0,
-    ) -> None:
-        self.hidden_layer_sizes = hidden_layer_sizes
-        self.alpha = alpha
-        self.max_iter = max_iter
-        self.early_stopping = early_stopping
-        self.random_state = random_state
 
     def fit(self, X, y):
         """Fit the scaler and the MLP to strips or features ``X`` and labels ``y``."""
-        import warnings
-
-        from sklearn.exceptions import ConvergenceWarning
         from sklearn.neural_network import MLPClassifier
         from sklearn.pipeline import make_pipeline
         from sklearn.preprocessing import StandardScaler
 
-        f = _features(X, "upd", k=3)
-        y = np.asarray(y, bool)
-        self.model_ = make_pipeline(StandardScaler(), MLPClassifier(**_mlp_kwargs(self)))
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore", ConvergenceWarning)
-            self.model_.fit(f, y)
+        f, y, kw = self._prepare(X, y, classifier=True)
+        if len(np.unique(y)) == 1:  # nothing to learn: predict the one class seen
+            self.model_, self.classes_, self.early_stopping_ = None, np.unique(y), False
+            self.note_ = f"one class in the fit set: all {'traversable' if y[0] else 'failed'}"
+            return self
+        self.model_ = make_pipeline(StandardScaler(), MLPClassifier(**kw))
+        _fit_quietly(self.model_, f, y)
         self.classes_ = self.model_.classes_
         return self
 
     def predict_proba(self, X) -> np.ndarray:
-        """(N, 2) class probabilities (columns in the order of ``classes_``)."""
-        return self.model_.predict_proba(_features(X, "upd", k=3))
+        """(N, k) class probabilities (columns in the order of ``classes_``)."""
+        f = _features(X, "upd", k=3)
+        return np.ones((len(f), 1)) if self.model_ is None else self.model_.predict_proba(f)
 
     def decision_function(self, X) -> np.ndarray:
         """(N,) probability of the traversable class minus 0.5."""
@@ -274,48 +336,33 @@ class UPDClassifier(ClassifierMixin, BaseEstimator):
 
     def predict(self, X) -> np.ndarray:
         """(N,) bool: the MLP's class."""
-        return self.model_.predict(_features(X, "upd", k=3))
+        f = _features(X, "upd", k=3)
+        if self.model_ is None:
+            return np.full(len(f), bool(self.classes_[0]))
+        return self.model_.predict(f)
 
 
-class UPDRegressor(RegressorMixin, BaseEstimator):
+class UPDRegressor(RegressorMixin, _UPDBase):
     """UPD-like time regressor: roll, pitch and PCA roughness into an MLP (1000, 1000).
 
     The target is standardised for the fit and mapped back (seconds out).
-    Parameters as :class:`UPDClassifier`.
+    Parameters as :class:`UPDClassifier`; so are the attributes ``early_stopping_`` and
+    ``note_`` (early stopping is off on fewer than 11 successful strips).
     """
-
-    def __init__(
-        self,
-        hidden_layer_sizes=(1000, 1000),
-        alpha: float = 1e-4,
-        max_iter: int = 200,
-        early_stopping: bool = True,
-        random_state: int | None = 0,
-    ) -> None:
-        self.hidden_layer_sizes = hidden_layer_sizes
-        self.alpha = alpha
-        self.max_iter = max_iter
-        self.early_stopping = early_stopping
-        self.random_state = random_state
 
     def fit(self, X, t):
         """Fit the scalers and the MLP to strips or features ``X`` and times ``t`` (s)."""
-        import warnings
-
         from sklearn.compose import TransformedTargetRegressor
-        from sklearn.exceptions import ConvergenceWarning
         from sklearn.neural_network import MLPRegressor
         from sklearn.pipeline import make_pipeline
         from sklearn.preprocessing import StandardScaler
 
-        f = _features(X, "upd", k=3)
+        f, t, kw = self._prepare(X, t, classifier=False)
         self.model_ = TransformedTargetRegressor(
-            regressor=make_pipeline(StandardScaler(), MLPRegressor(**_mlp_kwargs(self))),
+            regressor=make_pipeline(StandardScaler(), MLPRegressor(**kw)),
             transformer=StandardScaler(),
         )
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore", ConvergenceWarning)
-            self.model_.fit(f, np.asarray(t, np.float64))
+        _fit_quietly(self.model_, f, t)
         return self
 
     def predict(self, X) -> np.ndarray:
@@ -501,13 +548,26 @@ def run_baselines(
     ``ordinary``: fit on ``train``, predict ``test``. ``optimal``: fit on ``test`` itself and
     predict it (the method's upper bound). Regression uses the successful trials only.
 
+    Small data never fails inside scikit-learn: a fit set with one class gets a
+    constant UPD classifier, the MLPs train without early stopping where their stratified
+    validation part cannot be drawn, and a regression without a successful strip to fit
+    or to score keeps NaN scores; each such row says so in ``notes``.
+
     Returns
     -------
     list of dict
         One row per (method, fit, task) with the metrics of
         :func:`traversability.learn.report.classification_metrics` or
-        ``regression_metrics``, the fit time ``fit_s`` and the prediction rate
-        ``strips_per_s`` (features included).
+        ``regression_metrics``, the fit time ``fit_s``, the prediction rate
+        ``strips_per_s`` (features included) and, where a fallback was taken, ``notes``
+        (list of str).
+
+    Raises
+    ------
+    ConfigError
+        An unknown method or a bad ``upd_max_iter`` (before any work).
+    InputError
+        An empty training or test part.
     """
     import time
 
@@ -515,6 +575,14 @@ def run_baselines(
 
     from traversability.learn.report import classification_metrics, regression_metrics
 
+    if not _is_count(upd_max_iter):
+        raise ConfigError(f"upd_max_iter: expected an integer >= 1, got {upd_max_iter!r}")
+    for method in methods:
+        _spec(method)  # an unknown name fails before any work
+    if len(train) == 0 or len(test) == 0:
+        raise InputError(
+            f"baselines need at least 1 training and 1 test strip, got {len(train)} and {len(test)}"
+        )
     rows = []
     # disable=None: tqdm shows the bar only when stderr is a terminal
     bar = tqdm(
@@ -532,8 +600,16 @@ def run_baselines(
             for fit in ("ordinary", "optimal"):
                 est = make_baseline(method, task, random_state=random_state, **kw)
                 src_f, src = (f_train, train) if fit == "ordinary" else (f_test, test)
+                part = "training" if fit == "ordinary" else "test"
+                notes = []
                 t1 = time.perf_counter()
-                if task == "classification":
+                if task == "regression" and not (src.success.any() and test.success.any()):
+                    # no time to fit or none to score: the row says so, its scores are NaN
+                    lacking = "test" if not test.success.any() else part
+                    notes.append(f"no successful strip in the {lacking} part: no time regression")
+                    metrics = regression_metrics(np.zeros(0), np.zeros(0))
+                    fit_s, pred_s = 0.0, 0.0
+                elif task == "classification":
                     est.fit(src_f, src.success)
                     fit_s = time.perf_counter() - t1
                     t2 = time.perf_counter()
@@ -549,18 +625,21 @@ def run_baselines(
                     pred = est.predict(f_test[ok_test])
                     pred_s = (time.perf_counter() - t2) / max(int(ok_test.sum()), 1)
                     metrics = regression_metrics(test.time_s[ok_test], pred)
-                rows.append(
-                    {
-                        "model": method,
-                        "kind": "baseline",
-                        "fit": fit,
-                        "task": task,
-                        **metrics,
-                        "fit_s": fit_s,
-                        "strips_per_s": 1.0 / max(feat_s + pred_s, 1e-12),
-                        "params": _params_of(est),
-                    }
-                )
+                if getattr(est, "note_", None):
+                    notes.append(est.note_)
+                row = {
+                    "model": method,
+                    "kind": "baseline",
+                    "fit": fit,
+                    "task": task,
+                    **metrics,
+                    "fit_s": fit_s,
+                    "strips_per_s": 1.0 / max(feat_s + pred_s, 1e-12),
+                    "params": _params_of(est),
+                }
+                if notes:
+                    row["notes"] = notes
+                rows.append(row)
         bar.update(1)
     bar.close()
     if roughness_params is not None:

@@ -12,13 +12,15 @@ dataset) is refused with a :class:`~locmap.errors.DatasetFormatError`.
 
 from __future__ import annotations
 
+import io
 import os
+import sys
 from pathlib import Path
 from typing import TYPE_CHECKING
 
 import torch
 
-from locmap._io import atomic_path
+from locmap._io import atomic_open
 from locmap.errors import DatasetFormatError
 
 if TYPE_CHECKING:
@@ -111,11 +113,36 @@ def load_weights(net: TraversabilityNet, path: str | os.PathLike) -> dict:
 # ----------------------------------------------------------------------------------------
 
 
+def _canonical(obj):
+    """``obj`` rebuilt so that equal payloads pickle to equal bytes.
+
+    Pickle writes an object met twice as a back-reference: a payload made of strings read
+    back from an earlier checkpoint (a resumed run) would otherwise share them differently
+    from one built fresh. Every string is interned (equal strings: one object) and every
+    container rebuilt (never shared).
+    """
+    if type(obj) is str:
+        return sys.intern(obj)
+    if isinstance(obj, dict):
+        return type(obj)((_canonical(k), _canonical(v)) for k, v in obj.items())
+    if type(obj) in (list, tuple):
+        return type(obj)(_canonical(v) for v in obj)
+    return obj
+
+
 def save_checkpoint(path: str | os.PathLike, payload: dict) -> Path:
-    """Write a checkpoint dict (tensors and plain values only) atomically."""
+    """Write a checkpoint dict (tensors and plain values only) atomically.
+
+    The same payload gives the same bytes: ``torch.save`` names the zip archive's folder
+    after the file it writes (here it would be a random temporary name), so the checkpoint
+    is serialised into memory first (folder ``archive``) and the bytes written atomically;
+    and the payload is made canonical first (:func:`_canonical`).
+    """
     payload = {"format": CHECKPOINT_FORMAT, "format_version": CHECKPOINT_VERSION, **payload}
-    with atomic_path(path, suffix=".pt") as tmp:
-        torch.save(payload, tmp)
+    buf = io.BytesIO()
+    torch.save(_canonical(payload), buf)
+    with atomic_open(path, "wb") as fh:
+        fh.write(buf.getbuffer())
     return Path(path)
 
 

@@ -59,6 +59,7 @@ extra input channels.
 from __future__ import annotations
 
 import copy
+import math
 import numbers
 import os
 from collections.abc import Callable
@@ -90,6 +91,10 @@ __all__ = [
 
 DEFAULT_MODEL = "compact"
 HEADS = ("thesis", "linear", "mlp")
+# builders cheap enough to run once while checking their parameters (milliseconds)
+_CHEAP_TO_BUILD = {"compact"}
+# far above any model here (ResNet-50: 24 M), far below what would exhaust a machine's memory
+_MAX_BACKBONE_PARAMS = 200_000_000
 _HEAD_ALIASES = {"modern": "linear"}
 
 
@@ -169,6 +174,67 @@ def model_build_kwargs(name: str, **build_kwargs) -> dict:
         if k != "in_chans" and p.default is not inspect.Parameter.empty
     }
     return {**defaults, **build_kwargs}
+
+
+def _is_int(v) -> bool:
+    return isinstance(v, numbers.Integral) and not isinstance(v, bool)
+
+
+#: The kinds of builder parameter (known from the default): what passes, what it expects.
+_KINDS = {
+    "bool": (lambda v: isinstance(v, bool), "true or false"),
+    "int": (_is_int, "an integer"),
+    "float": (
+        lambda v: isinstance(v, numbers.Real) and not isinstance(v, bool) and math.isfinite(v),
+        "a finite number",
+    ),
+    "ints": (lambda v: isinstance(v, (list, tuple)) and all(map(_is_int, v)), "integers"),
+}
+
+
+def _check_build_kwargs(name: str, build_kwargs: dict) -> dict:
+    """Check backbone parameters against the builder's signature before any work.
+
+    Each key must be a keyword parameter of the builder (``in_chans`` is set by the
+    variance option, not here), and each value of the kind of its default: a boolean, an
+    integer, a finite number, or a list of integers. The compact backbone is also built on
+    the meta device (no memory, no random numbers), so that its ranges (positive widths,
+    ``row_bands``, at most 200 M parameters) are checked too; the other builders check
+    their values when the model is created.
+
+    Returns ``build_kwargs`` with lists as tuples; raises a one-line
+    :class:`~locmap.errors.ConfigError` naming the key (:class:`UnknownNameError`: no such
+    model).
+    """
+    import inspect
+
+    if not isinstance(build_kwargs, dict):
+        raise ConfigError(f"model_kwargs: expected a mapping, got {build_kwargs!r}")
+    params = inspect.signature(_builder(name)).parameters
+    keyword = (inspect.Parameter.POSITIONAL_OR_KEYWORD, inspect.Parameter.KEYWORD_ONLY)
+    allowed = [k for k, p in params.items() if k != "in_chans" and p.kind in keyword]
+    out = {}
+    for key, value in build_kwargs.items():
+        where = f"model {name!r}: model_kwargs[{key!r}]"
+        if key not in allowed:
+            hint = " (set by the variance option)" if key == "in_chans" else ""
+            raise ConfigError(f"{where}: not a parameter{hint}; it takes {', '.join(allowed)}")
+        kind = next((k for k, (ok, _) in _KINDS.items() if ok(params[key].default)), None)
+        if kind is not None and not _KINDS[kind][0](value):
+            raise ConfigError(f"{where}: expected {_KINDS[kind][1]}, got {value!r}")
+        out[key] = tuple(value) if kind == "ints" else value
+    if name in _CHEAP_TO_BUILD:
+        try:
+            with torch.random.fork_rng(devices=[]), torch.device("meta"):
+                backbone, _ = _builder(name)(in_chans=1, **out)
+        except ConfigError as exc:
+            raise ConfigError(f"model {name!r}: model_kwargs: {exc}") from None
+        if count_params(backbone) > _MAX_BACKBONE_PARAMS:
+            raise ConfigError(
+                f"model {name!r}: model_kwargs {build_kwargs}: the backbone would have "
+                f"{count_params(backbone):,} parameters, more than {_MAX_BACKBONE_PARAMS:,}"
+            )
+    return out
 
 
 def checkpoint_build_kwargs(name: str, recorded: dict) -> dict:
@@ -460,7 +526,9 @@ def create_model(
     head = _check_head(head or MODEL_REGISTRY.metadata(name)["default_head"])
     try:
         backbone, n_features = builder(in_chans=in_chans, **build_kwargs)
-    except TypeError as exc:
+    except (TypeError, ValueError) as exc:
+        if isinstance(exc, ConfigError):
+            raise
         raise ConfigError(f"model {name!r}: bad parameters {build_kwargs}: {exc}") from None
     net = TraversabilityNet(
         backbone,

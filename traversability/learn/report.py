@@ -227,7 +227,7 @@ def plot_rmse_bars(rows: Sequence[dict], path, *, title: str | None = None) -> P
     rows = [r for r in rows if r.get("task") == "regression"]
     fig = new_figure((max(6.0, 0.6 * len(rows) + 2), 4.5))
     ax = fig.add_subplot(1, 1, 1)
-    rmse = [r["rmse_s"] for r in rows]
+    rmse = [r.get("rmse_s", math.nan) for r in rows]
     colors = ["tab:blue" if r.get("kind") == "cnn" else "tab:gray" for r in rows]
     ax.bar(range(len(rows)), rmse, color=colors)
     if rows and np.isfinite(rows[0].get("rmse_mean_s", np.nan)):
@@ -235,7 +235,9 @@ def plot_rmse_bars(rows: Sequence[dict], path, *, title: str | None = None) -> P
         ax.axhline(ref, color="tab:red", ls="--", lw=1.2, label=f"predict the mean ({ref:.3f} s)")
         ax.legend(loc="best", fontsize=8)
     for i, v in enumerate(rmse):
-        ax.text(i, v, f"{v:.3f}", ha="center", va="bottom", fontsize=7)
+        finite = v is not None and np.isfinite(v)
+        label = f"{v:.3f}" if finite else UNDEFINED  # no successful test strip
+        ax.text(i, v if finite else 0.0, label, ha="center", va="bottom", fontsize=7)
     ax.set_xticks(range(len(rows)))
     ax.set_xticklabels([_label(r) for r in rows], rotation=40, ha="right", fontsize=8)
     ax.set_ylabel("test RMSE [s]")
@@ -284,9 +286,16 @@ _COLUMNS = [
 ]
 
 
+#: What a table or a summary line shows for a score that is undefined (NaN): an AUC with one
+#: class in the test part, an RMSE without a successful test strip. Never "nan".
+UNDEFINED = "n/a"
+
+
 def _fmt(key: str, v) -> str:
-    if v is None or (isinstance(v, float) and not np.isfinite(v)):
-        return ""
+    if v is None:
+        return ""  # not measured for this row (a classifier has no RMSE)
+    if isinstance(v, (float, np.floating)) and not np.isfinite(v):
+        return UNDEFINED
     if key in ("accuracy", "balanced_accuracy"):
         return f"{100 * v:.2f}"
     if key == "auc":
@@ -347,7 +356,11 @@ def jsonable(obj):
 
 
 def write_report(
-    rows: Sequence[dict], out_dir: str | os.PathLike, *, meta: dict | None = None
+    rows: Sequence[dict],
+    out_dir: str | os.PathLike,
+    *,
+    meta: dict | None = None,
+    outputs=None,
 ) -> dict[str, Path]:
     """Write ``report.json``, ``report.md`` and the figures into ``out_dir``.
 
@@ -359,23 +372,32 @@ def write_report(
     out_dir : path
     meta : dict, optional
         Stored under ``"meta"`` in the JSON (dataset, split, budgets).
+    outputs : locmap.outputs.StagedOutputs, optional
+        Write every file to a temporary of this staging (moved into place when its block
+        succeeds) rather than straight into ``out_dir``.
 
     Returns
     -------
     dict of name -> path
+        The final paths.
     """
     out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
-    paths = {
-        "json": atomic_write_text(
-            out / "report.json",
-            json.dumps(jsonable({"meta": meta or {}, "rows": list(rows)}), indent=2) + "\n",
-        ),
-        "markdown": atomic_write_text(out / "report.md", format_markdown(rows)),
-    }
+    if outputs is None:
+        out.mkdir(parents=True, exist_ok=True)
+
+    def dest(name: str) -> Path:
+        return out / name if outputs is None else outputs.file(out / name)
+
+    text = json.dumps(jsonable({"meta": meta or {}, "rows": list(rows)}), indent=2) + "\n"
+    atomic_write_text(dest("report.json"), text)
+    atomic_write_text(dest("report.md"), format_markdown(rows))
+    paths = {"json": out / "report.json", "markdown": out / "report.md"}
+    figures = []
     if any(r.get("task") == "classification" for r in rows):
-        paths["accuracy_png"] = plot_accuracy_bars(rows, out / "accuracy.png")
-        paths["confusion_png"] = plot_confusion(rows, out / "confusion.png")
+        figures += [("accuracy", plot_accuracy_bars), ("confusion", plot_confusion)]
     if any(r.get("task") == "regression" for r in rows):
-        paths["rmse_png"] = plot_rmse_bars(rows, out / "rmse.png")
+        figures.append(("rmse", plot_rmse_bars))
+    for name, plot in figures:
+        plot(rows, dest(f"{name}.png"))
+        paths[f"{name}_png"] = out / f"{name}.png"
     return paths

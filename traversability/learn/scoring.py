@@ -4,17 +4,83 @@
 seconds (regression) for rows of a :class:`~traversability.data.dataset.StripDataset`,
 averaged with the prediction for each strip's left-right mirror image by default;
 :func:`evaluate` turns them into a report row (:mod:`traversability.learn.report`).
+
+Small data: :func:`_split_indices` is the seeded split of the commands and of training's
+validation part. It stratifies as :func:`~traversability.data.dataset.stratified_split` does
+whenever scikit-learn can (each class with at least 2 members, and at least 2 strips in each
+part); otherwise it falls back to a plain seeded split and says so (a note for the report),
+rather than failing with scikit-learn's "least populated class" error.
 """
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
-from locmap.errors import NotAvailableError
+from locmap.errors import ConfigError, InputError, NotAvailableError
 from traversability.data.dataset import StripDataset
 from traversability.data.normalize import StripTorchDataset
 
 __all__ = ["evaluate", "predict"]
+
+
+def _split_indices(
+    labels, test_fraction: float, *, seed: int | None = 0, what: str = "split"
+) -> tuple[np.ndarray, np.ndarray, str | None]:
+    """A seeded split of ``labels``' rows: stratified where possible, else plain.
+
+    Parameters
+    ----------
+    labels : (N,) bool
+        The classes (True = traversable); N >= 2.
+    test_fraction : float
+        In (0, 1); the test part gets ``ceil(test_fraction * N)`` rows, at least 1 and at
+        most N - 1.
+    seed : int or None
+    what : str
+        The split's name for the note ("train/test split", "validation split").
+
+    Returns
+    -------
+    train_idx, test_idx : (N_train,), (N_test,) int64
+        Sorted; both non-empty.
+    note : str or None
+        Why the split is not stratified; None when it is (then it equals
+        ``stratified_split``'s) or when one class is absent (nothing to stratify).
+
+    Raises
+    ------
+    InputError
+        Fewer than 2 rows (the minimum: one for each part).
+    """
+    from sklearn.model_selection import train_test_split
+
+    from traversability.data.dataset import stratified_split
+
+    y = np.asarray(labels, bool).ravel()
+    n = len(y)
+    if not 0 < test_fraction < 1:
+        raise ConfigError(f"test_fraction: must lie in (0, 1), got {test_fraction!r}")
+    if n < 2:
+        raise InputError(f"{what}: needs at least 2 strips (one for each part), got {n}")
+    # scikit-learn's own rounding of a float test size, kept inside [1, n - 1]
+    n_test = min(max(math.ceil(test_fraction * n), 1), n - 1)
+    counts = np.bincount(y.astype(int), minlength=2)
+    if counts.min() >= 2 and n_test >= 2 and n - n_test >= 2:
+        tr, te = stratified_split(y, test_fraction, seed=seed)
+        return tr, te, None
+    note = None
+    if counts.min() == 1:
+        lone = "failure" if counts[0] == 1 else "success"
+        note = f"{what} not stratified: the {lone} class has 1 member (stratifying needs 2)"
+    elif counts.min() >= 2:
+        note = (
+            f"{what} not stratified: {n} strips are too few for 2 or more in each part "
+            "(stratifying needs them)"
+        )
+    tr, te = train_test_split(np.arange(n), test_size=n_test, random_state=seed)
+    return np.sort(tr).astype(np.int64), np.sort(te).astype(np.int64), note
 
 
 def _resolve_device(name: str):
@@ -73,6 +139,8 @@ def predict(
         score them only where ``success``).
     """
     idx = np.arange(len(ds)) if indices is None else np.asarray(indices, np.int64)
+    if len(idx) == 0:
+        return np.zeros(0)
     # normalise as the classification view does (that view keeps every row)
     view = StripTorchDataset(
         ds, idx, task="classification", use_variance=getattr(net, "in_chans", 1) == 2

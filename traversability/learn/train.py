@@ -27,8 +27,17 @@ training comes out different (on CUDA, kernels and the GPU's generator make runs
 bitwise equal).
 
 Checkpoints (``out_dir/last.pt`` every epoch, ``out_dir/best.pt`` at each improvement) are
-:mod:`traversability.learn.checkpoints`; predictions and scores of the trained net are
+:mod:`traversability.learn.checkpoints`. They hold no wall time, so that the same data, config
+and seed give byte-identical files (also across an interruption and ``resume``); the times
+(per epoch, and the total that the ``max_time_s`` budget counts across resumes) are kept
+beside them in ``out_dir/timing.json``. Predictions and scores of the trained net are
 :mod:`traversability.learn.scoring`.
+
+Small data: the validation split falls back to a plain seeded split where a class has fewer
+than 2 members (:func:`traversability.learn.scoring._split_indices`), balanced class weights
+are switched off when the training part holds one class only, and too few strips are an
+:class:`~locmap.errors.InputError` naming the minimum; :attr:`TrainResult.notes` says which
+fallback was taken.
 """
 
 from __future__ import annotations
@@ -36,6 +45,7 @@ from __future__ import annotations
 import copy
 import hashlib
 import math
+import numbers
 import os
 import time
 from dataclasses import asdict, dataclass, field
@@ -44,10 +54,10 @@ from pathlib import Path
 import numpy as np
 
 from locmap.errors import ConfigError, InputError
-from traversability.data.dataset import StripDataset, stratified_split
+from traversability.data.dataset import StripDataset
 from traversability.data.normalize import StripTorchDataset, _check_task
 from traversability.learn.checkpoints import _load_state, load_checkpoint, save_checkpoint
-from traversability.learn.scoring import _batched_forward, _resolve_device
+from traversability.learn.scoring import _batched_forward, _resolve_device, _split_indices
 
 __all__ = [
     "TrainConfig",
@@ -55,6 +65,9 @@ __all__ = [
     "dataset_fingerprint",
     "train_model",
 ]
+
+#: Wall times of a run in its folder, beside ``last.pt`` (see :func:`_read_timing`).
+_TIMING = "timing.json"
 
 
 @dataclass
@@ -115,8 +128,15 @@ class TrainConfig:
     model_kwargs: dict = field(default_factory=dict)
 
     def validate(self) -> None:
-        """Raise :class:`~locmap.errors.ConfigError` for a bad parameter (before any work)."""
-        from traversability.learn.models import available_models
+        """Raise :class:`~locmap.errors.ConfigError` for a bad parameter (before any work).
+
+        Every number is checked (integers >= 1, finite rates, fractions in range), the seed
+        is one every library takes (:func:`locmap.outputs.check_seed`) and ``model_kwargs``
+        must fit the model's builder (names, kinds of value, and for the compact net its
+        ranges; :func:`traversability.learn.models._check_build_kwargs`).
+        """
+        from locmap.outputs import check_seed
+        from traversability.learn.models import _check_build_kwargs, available_models
 
         self.task = _check_task(self.task)
         if self.model not in available_models():
@@ -127,24 +147,41 @@ class TrainConfig:
             )
         for k in ("epochs", "batch_size", "patience"):
             v = getattr(self, k)
-            if not (isinstance(v, int) and v >= 1):
+            if not (_is_int(v) and v >= 1):
                 raise ConfigError(f"{k}: must be an integer >= 1, got {v!r}")
         for k in ("lr", "weight_decay"):
             v = getattr(self, k)
-            if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
-                raise ConfigError(f"{k}: must be a number >= 0, got {v!r}")
-        if not 0 < self.val_fraction < 1:
+            if not (_is_number(v) and v >= 0):
+                raise ConfigError(f"{k}: must be a finite number >= 0, got {v!r}")
+        if not (_is_number(self.val_fraction) and 0 < self.val_fraction < 1):
             raise ConfigError(f"val_fraction: must lie in (0, 1), got {self.val_fraction!r}")
+        if not (_is_number(self.dropout) and 0 <= self.dropout < 1):
+            raise ConfigError(f"dropout: must lie in [0, 1), got {self.dropout!r}")
+        for k in ("use_variance", "mirror"):
+            if not isinstance(getattr(self, k), bool):
+                raise ConfigError(f"{k}: expected true or false, got {getattr(self, k)!r}")
         if self.class_weight not in ("balanced", "none"):
             raise ConfigError(
                 f"class_weight: expected 'balanced' or 'none', got {self.class_weight!r}"
             )
-        if self.max_time_s is not None and not self.max_time_s > 0:
+        if self.max_time_s is not None and not (
+            isinstance(self.max_time_s, (int, float))
+            and not isinstance(self.max_time_s, bool)
+            and self.max_time_s > 0
+        ):
             raise ConfigError(f"max_time_s: must be > 0, got {self.max_time_s!r}")
-        if self.max_train_samples is not None and not self.max_train_samples >= 2:
-            raise ConfigError(f"max_train_samples: must be >= 2, got {self.max_train_samples!r}")
-        if not (self.device == "cpu" or self.device.startswith("cuda")):
+        if self.max_train_samples is not None and not (
+            _is_int(self.max_train_samples) and self.max_train_samples >= 2
+        ):
+            raise ConfigError(
+                f"max_train_samples: must be an integer >= 2, got {self.max_train_samples!r}"
+            )
+        if not isinstance(self.device, str) or not (
+            self.device == "cpu" or self.device.startswith("cuda")
+        ):
             raise ConfigError(f"device: expected 'cpu' or 'cuda[:N]', got {self.device!r}")
+        self.seed = check_seed(self.seed, name="seed")
+        _check_build_kwargs(self.model, self.model_kwargs)
 
     def identity(self) -> dict:
         """The fields a resumed run must share with the checkpoint (all but the budgets)."""
@@ -174,6 +211,9 @@ class TrainResult:
     n_train, n_val : int
     checkpoint : Path or None
         ``best.pt`` when ``out_dir`` was given.
+    notes : list of str
+        Small-data fallbacks taken (an unstratified validation split, class weights off
+        for a one-class training part); empty on ordinary data.
     """
 
     model: object
@@ -185,6 +225,7 @@ class TrainResult:
     n_train: int
     n_val: int
     checkpoint: Path | None = None
+    notes: list = field(default_factory=list)
 
     def summary(self) -> dict:
         """The result without the model and history (JSON-friendly)."""
@@ -197,7 +238,16 @@ class TrainResult:
             "n_train": self.n_train,
             "n_val": self.n_val,
             "samples_seen": int(sum(h["samples"] for h in self.history)),
+            **({"notes": list(self.notes)} if self.notes else {}),
         }
+
+
+def _is_int(v) -> bool:
+    return isinstance(v, numbers.Integral) and not isinstance(v, bool)
+
+
+def _is_number(v) -> bool:
+    return isinstance(v, numbers.Real) and not isinstance(v, bool) and math.isfinite(v)
 
 
 def dataset_fingerprint(ds: StripDataset) -> str:
@@ -215,11 +265,51 @@ def dataset_fingerprint(ds: StripDataset) -> str:
 # ----------------------------------------------------------------------------------------
 
 
-def _subset(idx: np.ndarray, ds: StripDataset, n: int | None, seed: int) -> np.ndarray:
+def _subset(idx: np.ndarray, ds: StripDataset, n: int | None, seed: int, notes: list) -> np.ndarray:
     if n is None or len(idx) <= n:
         return idx
-    keep, _ = stratified_split(ds.success[idx], 1 - n / len(idx), seed=seed)
+    keep, _, note = _split_indices(
+        ds.success[idx], 1 - n / len(idx), seed=seed, what="max_train_samples subset"
+    )
+    if note:
+        notes.append(note)
     return idx[keep]
+
+
+def _read_timing(out: Path | None, ckpt: dict) -> tuple[float, list]:
+    """Wall times of a resumed run: ``(train_seconds, per-epoch seconds)``.
+
+    They live in ``timing.json`` beside ``last.pt`` (a checkpoint holds no wall time, so
+    that the same seed gives the same bytes); checkpoints from before that hold them
+    themselves. Unknown times (a missing or stale file) are 0 s in the total and NaN per
+    epoch.
+    """
+    import json
+
+    n = len(ckpt["history"])
+    if "train_seconds" in ckpt:
+        return float(ckpt["train_seconds"]), [h.get("seconds", math.nan) for h in ckpt["history"]]
+    try:
+        timing = json.loads((out / _TIMING).read_text())
+        seconds = [float(v) for v in timing["epoch_seconds"]]
+        if int(timing["epoch"]) == int(ckpt["epoch"]) and len(seconds) == n:
+            return float(timing["train_seconds"]), seconds
+    except (OSError, ValueError, TypeError, KeyError):
+        pass
+    return 0.0, [math.nan] * n
+
+
+def _write_timing(out: Path, epoch: int, train_seconds: float, history: list) -> None:
+    import json
+
+    from locmap._io import atomic_write_text
+
+    timing = {
+        "epoch": epoch,
+        "train_seconds": train_seconds,
+        "epoch_seconds": [h["seconds"] for h in history],
+    }
+    atomic_write_text(out / _TIMING, json.dumps(timing) + "\n")
 
 
 def _loss_fn(task: str, class_weights):
@@ -295,19 +385,38 @@ def train_model(
     idx = np.arange(len(ds)) if train_idx is None else np.asarray(train_idx, np.int64)
     if len(idx) and (idx.min() < 0 or idx.max() >= len(ds)):
         raise InputError(f"train_idx: indices must lie in [0, {len(ds)})")
-    idx = _subset(idx, ds, cfg.max_train_samples, cfg.seed)
-    tr_rel, va_rel = stratified_split(ds.success[idx], cfg.val_fraction, seed=cfg.seed)
-    tr_view = StripTorchDataset(ds, idx[tr_rel], task=cfg.task, use_variance=cfg.use_variance)
-    va_view = StripTorchDataset(ds, idx[va_rel], task=cfg.task, use_variance=cfg.use_variance)
-    if len(tr_view) < 2 or len(va_view) < 1:
+    notes: list[str] = []
+    idx = _subset(idx, ds, cfg.max_train_samples, cfg.seed, notes)
+    if len(idx) < 3:
         raise InputError(
-            f"too few samples to train: {len(tr_view)} for training, {len(va_view)} for "
-            "validation (regression uses the successful trials only)"
+            f"too few strips to train: {len(idx)}; training needs at least 3 (2 to train "
+            "on and 1 to validate)"
         )
+    tr_rel, va_rel, note = _split_indices(
+        ds.success[idx], cfg.val_fraction, seed=cfg.seed, what="validation split"
+    )
+    if note:
+        notes.append(note)
+    tr_rows, va_rows = idx[tr_rel], idx[va_rel]
+    if cfg.task == "regression":  # the regression views keep the successful strips only
+        tr_rows, va_rows = tr_rows[ds.success[tr_rows]], va_rows[ds.success[va_rows]]
+    if len(tr_rows) < 2 or len(va_rows) < 1:
+        what = " successful" if cfg.task == "regression" else ""
+        raise InputError(
+            f"too few{what} strips to train: {len(tr_rows)} for training, {len(va_rows)} for "
+            f"validation; training needs at least 2 and 1"
+            + (" (a time regression learns from successes only)" if what else "")
+        )
+    tr_view = StripTorchDataset(ds, tr_rows, task=cfg.task, use_variance=cfg.use_variance)
+    va_view = StripTorchDataset(ds, va_rows, task=cfg.task, use_variance=cfg.use_variance)
     class_weights = None
     if cfg.task == "classification" and cfg.class_weight == "balanced":
         counts = np.bincount(tr_view.y.numpy(), minlength=2).astype(float)
-        class_weights = [float(len(tr_view) / (2 * c)) if c else 0.0 for c in counts]
+        if counts.min() > 0:
+            class_weights = [float(len(tr_view) / (2 * c)) for c in counts]
+        else:  # a weight for an absent class would skew every prediction towards it
+            only = "traversable" if counts[1] else "failed"
+            notes.append(f"class weights off: the training part holds only {only} strips")
     loss_fn = _loss_fn(cfg.task, class_weights).to(device)
     val_loss_fn = _loss_fn(cfg.task, class_weights)  # validation outputs come back to the CPU
     fingerprint = dataset_fingerprint(ds)
@@ -355,9 +464,10 @@ def train_model(
         if ckpt is not None:
             _load_state(net, ckpt["model_state"], last_path)
             opt.load_state_dict(ckpt["optimizer_state"])
-            history = list(ckpt["history"])
+            spent, seconds = _read_timing(out, ckpt)
+            history = [{**h, "seconds": t} for h, t in zip(ckpt["history"], seconds)]
             best_loss, best_epoch = float(ckpt["best_loss"]), int(ckpt["best_epoch"])
-            bad_epochs, spent = int(ckpt["bad_epochs"]), float(ckpt["train_seconds"])
+            bad_epochs = int(ckpt["bad_epochs"])
             best_state = ckpt["best_state"]
             start_epoch = int(ckpt["epoch"]) + 1
             torch.set_rng_state(ckpt["torch_rng"])
@@ -442,6 +552,7 @@ def train_model(
                         out / "best.pt",
                         {**base, "model_state": best_state, "epoch": epoch, "val_loss": val_loss},
                     )
+                # no wall time in a checkpoint (same seed, same bytes): they go beside it
                 save_checkpoint(
                     last_path,
                     {
@@ -449,16 +560,18 @@ def train_model(
                         "model_state": {k: v.detach().cpu() for k, v in net.state_dict().items()},
                         "optimizer_state": opt.state_dict(),
                         "epoch": epoch,
-                        "history": history,
+                        "history": [
+                            {k: v for k, v in h.items() if k != "seconds"} for h in history
+                        ],
                         "best_loss": best_loss,
                         "best_epoch": best_epoch,
                         "best_state": best_state,
                         "bad_epochs": bad_epochs,
-                        "train_seconds": spent + time.perf_counter() - t_start,
                         "torch_rng": torch.get_rng_state(),
                         "stop_reason": stop_reason,
                     },
                 )
+                _write_timing(out, epoch, spent + time.perf_counter() - t_start, history)
             if stop_reason in ("early stopping", "time budget", "callback"):
                 break
         bar.close()
@@ -476,4 +589,5 @@ def train_model(
         n_train=len(tr_view),
         n_val=len(va_view),
         checkpoint=(out / "best.pt") if out is not None and best_epoch >= 0 else None,
+        notes=notes,
     )
