@@ -14,6 +14,7 @@ relative to the start cell, the variance channel, the torch view) is
 
 from __future__ import annotations
 
+import math
 import os
 from dataclasses import dataclass, field, fields
 from pathlib import Path
@@ -282,10 +283,14 @@ def stratified_split(
         raise ConfigError(f"test_fraction: must lie in (0, 1), got {test_fraction!r}")
     idx = np.arange(len(y))
     counts = np.bincount(y.astype(int), minlength=2)
-    stratify = y if counts.min() >= 2 else None  # one-class or single-sample sets cannot stratify
     if len(y) < 2:
         raise InputError(f"need at least 2 samples to split, got {len(y)}")
-    tr, te = train_test_split(idx, test_size=test_fraction, random_state=seed, stratify=stratify)
+    n_test = min(max(math.ceil(test_fraction * len(y)), 1), len(y) - 1)
+    # stratifying needs 2 members of each class and room for both classes in each part;
+    # otherwise (tiny or one-class sets) the split is a plain seeded one
+    can = counts.min() >= 2 and min(n_test, len(y) - n_test) >= 2
+    stratify = y if can else None
+    tr, te = train_test_split(idx, test_size=n_test, random_state=seed, stratify=stratify)
     return np.sort(tr).astype(np.int64), np.sort(te).astype(np.int64)
 
 

@@ -238,3 +238,12 @@ def test_package_reexports_every_public_name():
                 importlib.import_module(f"traversability.{mod}"), name
             )
             assert getattr(stage, name) is getattr(traversability, name)
+
+
+def test_a_split_too_small_to_stratify_is_a_plain_one():
+    from traversability.data.dataset import stratified_split
+
+    y = np.array([True, True, True, False, False])  # a 1-strip test part cannot hold both
+    train, test = stratified_split(y, 0.2, seed=0)
+    assert len(test) == 1 and len(train) == 4
+    assert sorted([*train, *test]) == list(range(5))
