@@ -14,6 +14,8 @@ import sys
 
 __all__ = [
     "OneLineArgumentParser",
+    "bounded_float",
+    "bounded_int",
     "finite_float",
     "fraction",
     "nonnegative_float",
@@ -67,6 +69,19 @@ def positive_int(text: str) -> int:
     if value < 1:
         raise argparse.ArgumentTypeError(f"expected an integer >= 1, got {value}")
     return value
+
+
+def bounded_int(low: int, high: int):
+    """An argparse type: an integer in [low, high]."""
+
+    def parse(text: str) -> int:
+        value = _integer(text)
+        if not low <= value <= high:
+            raise argparse.ArgumentTypeError(f"expected an integer in [{low}, {high}], got {value}")
+        return value
+
+    parse.__name__ = "bounded integer"
+    return parse
 
 
 def nonnegative_int(text: str) -> int:

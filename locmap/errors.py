@@ -24,6 +24,13 @@ class LocmapError(Exception):
     """Base class of every error caused by user input rather than by a bug."""
 
 
+def printable_path(path: str) -> str:
+    """``path`` for a one-line message: control characters (a newline in a name) escaped."""
+    if any(ord(ch) < 32 or ord(ch) == 127 for ch in path):
+        return path.encode("unicode_escape", "backslashreplace").decode("ascii")
+    return path
+
+
 class DatasetFormatError(LocmapError, ValueError):
     """A data file (TUM, HDF5, npz, CSV, ...) is malformed.
 
@@ -56,7 +63,7 @@ class DatasetFormatError(LocmapError, ValueError):
     def _format(self) -> str:
         where = ""
         if self.path is not None:
-            where = self.path
+            where = printable_path(self.path)
             if self.line is not None:
                 where += f":{self.line}"
             where += ": "
@@ -110,7 +117,8 @@ class OutputPathError(LocmapError, ValueError):
         self.message = message
         self.path = os.fspath(path)
         self.option = option
-        where = f"{option} {self.path}" if option else self.path
+        path = printable_path(self.path)
+        where = f"{option} {path}" if option else path
         super().__init__(f"{where}: {message}")
 
     def __reduce__(self):

@@ -10,13 +10,11 @@ and :meth:`HeightMap.load <locmap.heightmap.HeightMap.load>` call the two functi
 from __future__ import annotations
 
 import os
-import zipfile
-import zlib
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from locmap._io import atomic_open
+from locmap._io import NpzArrays, atomic_open, load_numpy
 from locmap.errors import DatasetFormatError, InputError
 from locmap.heightmap import FORMAT_VERSION
 from locmap.heightmap_checks import (
@@ -33,7 +31,20 @@ if TYPE_CHECKING:
 __all__ = ["read_npz", "write_npz"]
 
 _LAYER_PREFIX = "layer__"
-_NPZ_READ_ERRORS = (zipfile.BadZipFile, ValueError, OSError, EOFError, KeyError, zlib.error)
+
+
+def _layer_values_problem(name: str, a: np.ndarray) -> str | None:
+    """What is wrong with the values of a known layer read from a file (None: nothing)."""
+    if name == "variance":
+        if np.isinf(a).any():
+            return "contains +-inf (use NaN for unknown cells)"
+        if (a < 0).any():  # NaN compares False: unknown cells stay allowed
+            return f"negative variance {float(np.nanmin(a))!r}"
+    elif name in ("min_z", "max_z") and np.isinf(a).any():
+        return "contains +-inf (use NaN for unknown cells)"
+    elif name == "count" and a.size and a.min() < 0:
+        return f"negative count {int(a.min())}"
+    return None
 
 
 def write_npz(hm: HeightMap, path: str | os.PathLike) -> None:
@@ -77,73 +88,58 @@ def read_npz(path: str | os.PathLike, cls: type[HeightMap]) -> HeightMap:
     ------
     DatasetFormatError
         If the file is not a readable ``.npz`` archive (truncated, garbage, a bare
-        ``.npy``), a key is missing, the format version is not supported, or an array has
-        the wrong shape, dtype or content. The error names the file and the field.
+        ``.npy``, a member that is not an ``.npy`` or holds pickled objects), a key is
+        missing, the format version is not supported, or an array has the wrong shape,
+        dtype or content (+-inf heights, negative or infinite variances, negative counts).
+        The error names the file and the field, on one line.
     """
     path = os.fspath(path)
-    try:
-        archive = np.load(path, allow_pickle=False)
-    except FileNotFoundError:
-        raise DatasetFormatError("no such file", path=path) from None
-    except (IsADirectoryError, PermissionError) as exc:
-        raise DatasetFormatError(f"cannot open ({exc.strerror})", path=path) from None
-    except _NPZ_READ_ERRORS as exc:
-        raise DatasetFormatError(
-            f"not a readable .npz archive ({type(exc).__name__}: {exc})", path=path
-        ) from exc
-    if not isinstance(archive, np.lib.npyio.NpzFile):
+    archive = load_numpy(path, what=".npz archive")
+    if not isinstance(archive, NpzArrays):
         raise DatasetFormatError("not an .npz archive (a single .npy array?)", path=path)
-    with archive:
-        keys = set(archive.files)
+    keys = set(archive.files)
 
-        def read(key: str) -> np.ndarray:
-            if key not in keys:
-                raise DatasetFormatError("missing", path=path, field=key)
-            try:
-                return archive[key]
-            except _NPZ_READ_ERRORS as exc:
-                raise DatasetFormatError(
-                    f"cannot read array ({type(exc).__name__}: {exc})", path=path, field=key
-                ) from exc
+    def read(key: str) -> np.ndarray:
+        if key not in keys:
+            raise DatasetFormatError("missing", path=path, field=key)
+        return archive[key]
 
-        def expect(key: str, a: np.ndarray, shape: tuple | None, kinds: str) -> None:
-            if a.dtype.kind not in kinds:
-                raise DatasetFormatError(f"wrong dtype {a.dtype}", path=path, field=key)
-            if shape is not None and a.shape != shape:
-                raise DatasetFormatError(
-                    f"wrong shape {a.shape}, expected {shape}", path=path, field=key
-                )
-
-        version = read("format_version")
-        expect("format_version", version, (), "iu")
-        if int(version) != FORMAT_VERSION:
+    def expect(key: str, a: np.ndarray, shape: tuple | None, kinds: str) -> None:
+        if a.dtype.kind not in kinds:
+            raise DatasetFormatError(f"wrong dtype {a.dtype}", path=path, field=key)
+        if shape is not None and a.shape != shape:
             raise DatasetFormatError(
-                f"unsupported version {int(version)} (this reader knows {FORMAT_VERSION})",
+                f"wrong shape {a.shape}, expected {shape}", path=path, field=key
+            )
+
+    version = read("format_version")
+    expect("format_version", version, (), "iu")
+    if int(version) != FORMAT_VERSION:
+        raise DatasetFormatError(
+            f"unsupported version {int(version)} (this reader knows {FORMAT_VERSION})",
+            path=path,
+            field="format_version",
+        )
+    z = read("z")
+    if z.dtype != np.float32:
+        raise DatasetFormatError(f"wrong dtype {z.dtype}, expected float32", path=path, field="z")
+    origin = read("origin_xy")
+    expect("origin_xy", origin, (2,), "f")
+    resolution = read("resolution")
+    expect("resolution", resolution, (), "f")
+    layers = {}
+    for key in sorted(keys):
+        if not key.startswith(_LAYER_PREFIX):
+            continue
+        name = key[len(_LAYER_PREFIX) :]
+        a = read(key)
+        if a.dtype != layer_dtype(name):
+            raise DatasetFormatError(
+                f"wrong dtype {a.dtype}, expected {layer_dtype(name)}",
                 path=path,
-                field="format_version",
+                field=key,
             )
-        z = read("z")
-        if z.dtype != np.float32:
-            raise DatasetFormatError(
-                f"wrong dtype {z.dtype}, expected float32", path=path, field="z"
-            )
-        origin = read("origin_xy")
-        expect("origin_xy", origin, (2,), "f")
-        resolution = read("resolution")
-        expect("resolution", resolution, (), "f")
-        layers = {}
-        for key in sorted(keys):
-            if not key.startswith(_LAYER_PREFIX):
-                continue
-            name = key[len(_LAYER_PREFIX) :]
-            a = read(key)
-            if a.dtype != layer_dtype(name):
-                raise DatasetFormatError(
-                    f"wrong dtype {a.dtype}, expected {layer_dtype(name)}",
-                    path=path,
-                    field=key,
-                )
-            layers[name] = a
+        layers[name] = a
 
     checked: dict[str, Any] = {}
     for key, check, value in (
@@ -160,4 +156,7 @@ def read_npz(path: str | os.PathLike, cls: type[HeightMap]) -> HeightMap:
             check_layer(name, a, checked["z"].shape)
         except InputError as exc:
             raise DatasetFormatError(str(exc), path=path, field=_LAYER_PREFIX + name) from exc
+        problem = _layer_values_problem(name, a)
+        if problem:
+            raise DatasetFormatError(problem, path=path, field=_LAYER_PREFIX + name)
     return cls(checked["z"], checked["origin_xy"], checked["resolution"], layers)

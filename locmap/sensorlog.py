@@ -29,7 +29,19 @@ from pathlib import Path
 
 import numpy as np
 
-from locmap._hdf5 import create_dataset, open_h5, read_dataset, write_h5
+from locmap._hdf5 import (
+    create_dataset,
+    get_member,
+    has_member,
+    open_h5,
+    read_bool_attr,
+    read_dataset,
+    read_int_attr,
+    read_json_attr,
+    read_str_attr,
+    write_h5,
+)
+from locmap._io import single_line
 from locmap.errors import DatasetFormatError, InputError
 
 __all__ = [
@@ -493,14 +505,43 @@ def write_sensorlog(path: str | os.PathLike, log: SensorLog) -> Path:
 
 
 def _json_attr(meta, key: str, path: Path) -> dict:
-    raw = meta.attrs.get(key, "{}")
-    try:
-        value = json.loads(raw)
-    except (TypeError, ValueError):
-        raise DatasetFormatError("not valid JSON", path=path, field=f"/meta@{key}") from None
+    value = read_json_attr(meta, key, path, {}, field=f"/meta@{key}")
     if not isinstance(value, dict):
         raise DatasetFormatError("expected a JSON object", path=path, field=f"/meta@{key}")
     return value
+
+
+_INT = "iu"  # the dtype kinds of indices on reading (numbers of any kind elsewhere)
+
+
+def _read_noise(meta, path: Path) -> SensorNoise:
+    noise_dict = _json_attr(meta, "noise", path)
+    try:
+        return SensorNoise(**noise_dict)
+    except (TypeError, ValueError, OverflowError, InputError) as exc:
+        raise DatasetFormatError(
+            f"bad noise model: {single_line(exc)}", path=path, field="/meta@noise"
+        ) from None
+
+
+def _read_frames(h5, path: Path, frames: bool) -> DepthFrames:
+    step = read_dataset(h5, "frames/step", path, _INT)
+    if frames:
+        data = read_dataset(h5, "frames/depth", path)
+    else:  # only the frame size: no pixels are read
+        shape = tuple(get_member(h5, "frames/depth", path).shape or ())
+        if len(shape) != 3:
+            raise DatasetFormatError(
+                f"expected shape (F, H, W), got {shape}", path=path, field="/frames/depth"
+            )
+        step = np.zeros(0, np.int64)
+        data = np.zeros((0, *shape[1:]), np.uint16)
+    return DepthFrames(
+        step=step,
+        depth_mm=data,
+        K=read_dataset(h5, "frames/K", path),
+        T_base_cam=read_dataset(h5, "frames/T_base_cam", path),
+    )
 
 
 def read_sensorlog(path: str | os.PathLike, *, frames: bool = True) -> SensorLog:
@@ -516,60 +557,45 @@ def read_sensorlog(path: str | os.PathLike, *, frames: bool = True) -> SensorLog
     ------
     DatasetFormatError
         A missing or truncated file, a file that is not HDF5, a wrong format version,
-        a missing group or dataset, or inconsistent shapes; the message names the file and
-        the dataset.
+        a missing group or dataset, a damaged member, a wrong dtype (text where numbers
+        belong, floats where indices belong), inconsistent shapes or bad values (NaN, inf,
+        timestamps that do not increase); the message names the file and the dataset and
+        is one line.
     """
     path = Path(path)
     with open_h5(path) as h5:
-        if "meta" not in h5:
+        if not has_member(h5, "meta", path):
             raise DatasetFormatError(
                 "missing group (not a locmap SensorLog?)", path=path, field="/meta"
             )
-        meta = h5["meta"]
-        version = meta.attrs.get("format_version")
+        meta = get_member(h5, "meta", path, group=True)
+        version = read_int_attr(meta, "format_version", path, field="/meta@format_version")
         if version is None:
             raise DatasetFormatError("missing attribute", path=path, field="/meta@format_version")
-        if int(version) not in READABLE_VERSIONS:
+        if version not in READABLE_VERSIONS:
             raise DatasetFormatError(
-                f"format version {int(version)} is not supported (this locmap reads "
+                f"format version {version} is not supported (this locmap reads "
                 f"versions {', '.join(map(str, READABLE_VERSIONS))})",
                 path=path,
                 field="/meta@format_version",
             )
-        noise_dict = _json_attr(meta, "noise", path)
-        try:
-            noise = SensorNoise(**noise_dict)
-        except (TypeError, InputError) as exc:
-            raise DatasetFormatError(
-                f"bad noise model: {exc}", path=path, field="/meta@noise"
-            ) from None
+        noise = _read_noise(meta, path)
         t = read_dataset(h5, "truth/t", path)
         if not np.array_equal(t, read_dataset(h5, "odom/t", path)):
             raise DatasetFormatError("differs from /truth/t", path=path, field="/odom/t")
         rssi = anchors = None
-        if "rssi" in h5:
+        if has_member(h5, "rssi", path):
             rssi = read_dataset(h5, "rssi/values", path)
             anchors = read_dataset(h5, "rssi/anchors", path)
         survey_xy = survey_rssi = None
-        if "survey" in h5:
+        if has_member(h5, "survey", path):
             survey_xy = read_dataset(h5, "survey/xy", path)
             survey_rssi = read_dataset(h5, "survey/rssi", path)
-        depth = None
-        if "frames" in h5:
-            step = read_dataset(h5, "frames/step", path)
-            if frames:
-                data = read_dataset(h5, "frames/depth", path)
-            else:
-                shape = h5["frames/depth"].shape if "frames/depth" in h5 else (0, 0, 0)
-                step = step[:0]
-                data = np.zeros((0, *tuple(shape[1:])), np.uint16)
-            depth = DepthFrames(
-                step=step,
-                depth_mm=data,
-                K=read_dataset(h5, "frames/K", path),
-                T_base_cam=read_dataset(h5, "frames/T_base_cam", path),
-            )
-        has_seed = bool(meta.attrs.get("has_seed", False))
+        depth = _read_frames(h5, path, frames) if has_member(h5, "frames", path) else None
+        has_seed = read_bool_attr(meta, "has_seed", path, False, field="/meta@has_seed")
+        seed = read_int_attr(meta, "seed", path, field="/meta@seed") if has_seed else None
+        if has_seed and seed is None:
+            raise DatasetFormatError("missing attribute", path=path, field="/meta@seed")
         log = SensorLog.__new__(SensorLog)
         log.t = t
         log.truth_xyz = read_dataset(h5, "truth/xyz", path)
@@ -577,16 +603,15 @@ def read_sensorlog(path: str | os.PathLike, *, frames: bool = True) -> SensorLog
         log.odom_delta = read_dataset(h5, "odom/delta", path)
         log.imu_rpy = read_dataset(h5, "imu/rpy", path)
         log.imu_gyro = read_dataset(h5, "imu/gyro", path)
+        elevation = None
+        if version >= 2 and has_member(h5, "landmarks/elevation", path):
+            elevation = read_dataset(h5, "landmarks/elevation", path)
         log.landmarks = LandmarkObservations(
-            step=read_dataset(h5, "landmarks/step", path),
+            step=read_dataset(h5, "landmarks/step", path, _INT),
             range_m=read_dataset(h5, "landmarks/range", path),
             bearing_rad=read_dataset(h5, "landmarks/bearing", path),
-            id=read_dataset(h5, "landmarks/id", path),
-            elevation_rad=(
-                read_dataset(h5, "landmarks/elevation", path)
-                if int(version) >= 2 and "landmarks/elevation" in h5
-                else None
-            ),
+            id=read_dataset(h5, "landmarks/id", path, _INT),
+            elevation_rad=elevation,
         )
         log.world_landmarks = read_dataset(h5, "world/landmarks", path)
         log.rssi_dbm = rssi
@@ -594,9 +619,10 @@ def read_sensorlog(path: str | os.PathLike, *, frames: bool = True) -> SensorLog
         log.frames = depth
         log.survey_xy = survey_xy
         log.survey_rssi_dbm = survey_rssi
-        log.world_id = str(meta.attrs.get("world_id", ""))
-        log.seed = int(meta.attrs["seed"]) if has_seed else None
+        log.world_id = read_str_attr(meta, "world_id", path, "", field="/meta@world_id")
+        log.seed = seed
         log.config = _json_attr(meta, "config", path)
         log.noise = noise
-    log.validate(path=path)
+    with np.errstate(all="ignore"):  # huge values: the checks say so, not a RuntimeWarning
+        log.validate(path=path)
     return log

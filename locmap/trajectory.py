@@ -15,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
-from locmap._io import atomic_path
+from locmap._io import atomic_path, one_line, short_repr
 from locmap.errors import DatasetFormatError, InputError
 from locmap.geometry import (
     quat_from_rpy,
@@ -211,17 +211,21 @@ def read_tum(path: str | os.PathLike) -> Trajectory:
     Raises
     ------
     DatasetFormatError
-        Naming the file and line: a missing file, a row without 8 columns, a value that is
+        Naming the file and line, on one line: a missing file or a folder, text that is not
+        UTF-8 (a byte order mark is skipped), a row without 8 columns, a value that is
         not a finite number, timestamps that do not increase, a non-unit quaternion, or a
         file with no poses.
     """
     path = Path(path)
     try:
-        text = path.read_text(encoding="utf-8")
+        # utf-8-sig: a byte order mark (Windows editors write one) is not part of the text
+        text = path.read_text(encoding="utf-8-sig")
     except FileNotFoundError:
         raise DatasetFormatError("no such file", path=path) from None
+    except IsADirectoryError:
+        raise DatasetFormatError("is a folder, expected a TUM file", path=path) from None
     except (OSError, UnicodeDecodeError) as exc:
-        raise DatasetFormatError(f"cannot read as text ({exc})", path=path) from None
+        raise DatasetFormatError(f"cannot read as text ({one_line(exc)})", path=path) from None
     rows: list[list[float]] = []
     line_nos: list[int] = []
     names = ("timestamp", "tx", "ty", "tz", "qx", "qy", "qz", "qw")
@@ -242,16 +246,16 @@ def read_tum(path: str | os.PathLike) -> Trajectory:
                 v = float(part)
             except ValueError:
                 raise DatasetFormatError(
-                    f"not a number: {part!r}", path=path, line=line_no, field=name
+                    f"not a number: {short_repr(part)}", path=path, line=line_no, field=name
                 ) from None
             if not math.isfinite(v):
                 raise DatasetFormatError(
-                    f"not finite: {part!r}", path=path, line=line_no, field=name
+                    f"not finite: {short_repr(part)}", path=path, line=line_no, field=name
                 )
             values.append(v)
         if rows and values[0] <= rows[-1][0]:
             raise DatasetFormatError(
-                f"timestamp {parts[0]} does not increase (previous {_fmt(rows[-1][0])})",
+                f"timestamp {_fmt(values[0])} does not increase (previous {_fmt(rows[-1][0])})",
                 path=path,
                 line=line_no,
                 field="timestamp",

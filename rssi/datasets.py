@@ -28,7 +28,7 @@ from pathlib import Path
 
 import numpy as np
 
-from locmap._io import atomic_write_text
+from locmap._io import atomic_write_text, short_repr, single_line
 from locmap.errors import DatasetFormatError, InputError
 
 __all__ = [
@@ -56,6 +56,10 @@ BLE_NOT_HEARD_DBM = -200
 FORMATS = ("uci-wifi", "ble")
 
 _UCI_COLUMNS = 7
+#: Lowest plausible reading: no receiver reports below it (the BLE files' "not heard" is
+#: -200), so anything lower is garbage, not a weak signal.
+_MIN_DBM = -1000
+_MAX_LABEL = np.iinfo(np.int64).max
 _LOCATION = re.compile(r"^([A-Z])(\d{1,3})$")
 
 
@@ -118,14 +122,16 @@ class RSSIDataset:
 
 
 def _read_text(path: Path) -> str:
-    try:
-        return path.read_text(encoding="utf-8")
+    try:  # utf-8-sig: a byte order mark (Windows editors write one) is not part of the text
+        return path.read_text(encoding="utf-8-sig")
     except FileNotFoundError:
         raise DatasetFormatError("no such file", path=path) from None
     except UnicodeDecodeError as exc:
         raise DatasetFormatError(f"not UTF-8 text ({exc.reason})", path=path) from None
     except OSError as exc:
-        raise DatasetFormatError(f"cannot read ({exc.strerror})", path=path) from None
+        raise DatasetFormatError(
+            f"cannot read ({exc.strerror or single_line(exc)})", path=path
+        ) from None
 
 
 def read_uci_wifi(path: str | os.PathLike) -> RSSIDataset:
@@ -168,16 +174,27 @@ def read_uci_wifi(path: str | os.PathLike) -> RSSIDataset:
                 name = "room" if col == _UCI_COLUMNS else f"rssi{col + 1}"
                 kind = "room label" if col == _UCI_COLUMNS else "RSSI value in dBm"
                 raise DatasetFormatError(
-                    f"{text!r} is not an integer {kind}", path=path, line=lineno, field=name
+                    f"{short_repr(text)} is not an integer {kind}",
+                    path=path,
+                    line=lineno,
+                    field=name,
                 ) from None
             values.append(v)
         if values[-1] < 1:
             raise DatasetFormatError(
                 f"room label must be >= 1, got {values[-1]}", path=path, line=lineno, field="room"
             )
+        if values[-1] > _MAX_LABEL:
+            raise DatasetFormatError(
+                f"room label must be <= {_MAX_LABEL}", path=path, line=lineno, field="room"
+            )
         if any(v > 0 for v in values[:-1]):
             raise DatasetFormatError(
                 "RSSI values must be <= 0 dBm", path=path, line=lineno, field="rssi"
+            )
+        if any(v < _MIN_DBM for v in values[:-1]):
+            raise DatasetFormatError(
+                f"RSSI values must be >= {_MIN_DBM} dBm", path=path, line=lineno, field="rssi"
             )
         rows.append(values[:-1])
         labels.append(values[-1])
@@ -260,7 +277,7 @@ def read_ble_ibeacon(path: str | os.PathLike, *, fill: float = np.nan) -> RSSIDa
     reader = csv.reader(io.StringIO(text))
     header = None
     rows, codes, xy, dates = [], [], [], []
-    for row in reader:
+    for row in _csv_rows(reader, path):
         lineno = reader.line_num
         if not row or all(not c.strip() for c in row):
             continue
@@ -281,22 +298,29 @@ def read_ble_ibeacon(path: str | os.PathLike, *, fill: float = np.nan) -> RSSIDa
             )
         try:
             cell = parse_location(row[0])
-        except ValueError as exc:
-            raise DatasetFormatError(str(exc), path=path, line=lineno, field="location") from None
+        except ValueError:
+            raise DatasetFormatError(
+                f"location code {short_repr(row[0].strip())} is not a letter and a row number "
+                "(e.g. 'O02')",
+                path=path,
+                line=lineno,
+                field="location",
+            ) from None
         values = []
         for name, text_value in zip(header[2:], row[2:]):
             try:
                 v = float(text_value)
             except ValueError:
                 raise DatasetFormatError(
-                    f"{text_value!r} is not a number (RSSI in dBm)",
+                    f"{short_repr(text_value)} is not a number (RSSI in dBm)",
                     path=path,
                     line=lineno,
                     field=name,
                 ) from None
-            if not np.isfinite(v) or v > 0:
+            if not np.isfinite(v) or v > 0 or v < _MIN_DBM:
                 raise DatasetFormatError(
-                    f"RSSI {text_value!r} must be a finite value <= 0 dBm",
+                    f"RSSI {short_repr(text_value)} must be a finite value <= 0 dBm "
+                    f"and >= {_MIN_DBM} dBm",
                     path=path,
                     line=lineno,
                     field=name,
@@ -321,6 +345,20 @@ def read_ble_ibeacon(path: str | os.PathLike, *, fill: float = np.nan) -> RSSIDa
         format="ble",
         source=str(path),
     )
+
+
+def _csv_rows(reader, path: Path):
+    """The rows of ``reader``; a line the csv module cannot split is a DatasetFormatError."""
+    while True:
+        try:
+            row = next(reader)
+        except StopIteration:
+            return
+        except csv.Error as exc:
+            raise DatasetFormatError(
+                f"not CSV ({single_line(exc)})", path=path, line=reader.line_num
+            ) from None
+        yield row
 
 
 def write_ble_ibeacon(path: str | os.PathLike, X, locations, dates=None, anchor_names=None) -> Path:

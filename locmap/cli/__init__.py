@@ -329,7 +329,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         return int(args.func(args) or 0)
     except LocmapError as exc:
-        print(f"locmap {args.command}: error: {exc}", file=sys.stderr)
+        # one line, whatever a wrapped library message holds
+        message = " ".join(str(exc).split())
+        print(f"locmap {args.command}: error: {message}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print("locmap: interrupted", file=sys.stderr)

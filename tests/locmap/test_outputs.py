@@ -199,3 +199,14 @@ def test_a_staged_folder_gets_a_usual_mode(tmp_path):
     umask = os.umask(0)
     os.umask(umask)
     assert oct(os.stat(new).st_mode & 0o777) == oct(0o777 & ~umask)
+
+
+def test_a_path_with_a_newline_is_one_line(tmp_path):
+    from locmap.errors import DatasetFormatError
+
+    bad = tmp_path / "a\nb"
+    bad.mkdir()
+    with pytest.raises(OutputPathError) as info:
+        check_output_file(bad)
+    assert "\n" not in str(info.value) and "a\\nb" in str(info.value)
+    assert "\n" not in str(DatasetFormatError("bad", path="x\ny.h5"))

@@ -24,7 +24,21 @@ import json
 import os
 from pathlib import Path
 
-from locmap._hdf5 import create_dataset, open_h5, read_attr, read_dataset, write_h5
+import numpy as np
+
+from locmap._hdf5 import (
+    create_dataset,
+    has_member,
+    open_h5,
+    read_attr,
+    read_dataset,
+    read_float_attr,
+    read_int_attr,
+    read_json_attr,
+    read_str_attr,
+    write_h5,
+)
+from locmap._io import short_repr, single_line
 from locmap.errors import DatasetFormatError, InputError
 from traversability.data.dataset import (
     FAIL_TYPES,
@@ -91,31 +105,31 @@ def read_strip_dataset(path: str | os.PathLike) -> StripDataset:
     ------
     DatasetFormatError
         A missing, truncated or non-HDF5 file, another kind of file, a wrong format version,
-        a missing dataset, a wrong shape or dtype, or inconsistent labels; the message names
-        the file and the field.
+        a missing or damaged dataset or attribute, a wrong shape or dtype, infinite or
+        negative variances, or inconsistent labels; the message names the file and the
+        field, on one line.
     """
     path = Path(path)
     with open_h5(path) as h5:
         kind = read_attr(h5, "kind", path)
-        if kind != _KIND:
+        if not isinstance(kind, str) or kind != _KIND:
             raise DatasetFormatError(
-                f"not a StripDataset (kind {kind!r}, expected {_KIND!r})", path=path, field="@kind"
+                f"not a StripDataset (kind {short_repr(kind)}, expected {_KIND!r})",
+                path=path,
+                field="@kind",
             )
-        version = read_attr(h5, "format_version", path)
-        if version is None or int(version) != FORMAT_VERSION:
+        version = read_int_attr(h5, "format_version", path, field="@format_version")
+        if version != FORMAT_VERSION:
             raise DatasetFormatError(
                 f"format version {version!r} is not supported (this locmap reads "
                 f"version {FORMAT_VERSION})",
                 path=path,
                 field="@format_version",
             )
-        try:
-            names = json.loads(read_attr(h5, "fail_types", path, "null"))
-        except (TypeError, ValueError):
-            names = None
+        names = read_json_attr(h5, "fail_types", path, None, field="@fail_types")
         if names != list(FAIL_TYPES):
             raise DatasetFormatError(
-                f"fail type table {names!r} differs from {list(FAIL_TYPES)}",
+                f"fail type table {short_repr(names)} differs from {list(FAIL_TYPES)}",
                 path=path,
                 field="@fail_types",
             )
@@ -128,13 +142,17 @@ def read_strip_dataset(path: str | os.PathLike) -> StripDataset:
             )
         n = len(strips)
         variance = None
-        if "variance" in h5:
+        if has_member(h5, "variance", path):
             variance = read_dataset(h5, "variance", path)
             if variance.shape != strips.shape or variance.dtype.kind != "f":
                 raise DatasetFormatError(
                     f"expected float {strips.shape}, got {variance.dtype} {variance.shape}",
                     path=path,
                     field="/variance",
+                )
+            if np.isinf(variance).any():
+                raise DatasetFormatError(
+                    "contains +-inf (use NaN for unknown cells)", path=path, field="/variance"
                 )
         kw = {}
         for name, (kinds, trailing) in _FIELDS.items():
@@ -145,22 +163,27 @@ def read_strip_dataset(path: str | os.PathLike) -> StripDataset:
                     path=path,
                     field=f"/{name}",
                 )
+            if a.dtype.kind == "u" and a.size and a.max() > np.iinfo(np.int64).max:
+                raise DatasetFormatError(
+                    "values do not fit into int64", path=path, field=f"/{name}"
+                )
             kw[name] = a
-        try:
-            extra = json.loads(read_attr(h5, "extra", path, "{}"))
-        except (TypeError, ValueError):
-            raise DatasetFormatError("not valid JSON", path=path, field="@extra") from None
-        try:
+        extra = read_json_attr(h5, "extra", path, {}, field="@extra")
+        meta = {
+            name: read_str_attr(h5, name, path, "", field=f"@{name}")
+            for name in ("world_id", "map_id", "localizer")
+        }
+        resolution = read_float_attr(h5, "resolution", path, RESOLUTION, field="@resolution")
+    try:
+        with np.errstate(all="ignore"):  # float64 -> float32 may overflow: the checks say so
             return StripDataset(
                 strips=strips,
                 variance=variance,
-                world_id=str(read_attr(h5, "world_id", path, "")),
-                map_id=str(read_attr(h5, "map_id", path, "")),
-                localizer=str(read_attr(h5, "localizer", path, "")),
-                resolution=float(read_attr(h5, "resolution", path, RESOLUTION)),
+                resolution=resolution,
                 extra=extra if isinstance(extra, dict) else {},
+                **meta,
                 **kw,
             )
-        except InputError as exc:
-            fld = str(exc).split(":", 1)[0].split("[", 1)[0]
-            raise DatasetFormatError(str(exc), path=path, field=f"/{fld}") from None
+    except InputError as exc:
+        fld = str(exc).split(":", 1)[0].split("[", 1)[0]
+        raise DatasetFormatError(single_line(exc), path=path, field=f"/{fld}") from None

@@ -33,7 +33,18 @@ from typing import Any
 
 import numpy as np
 
-from locmap._hdf5 import create_dataset, open_h5, read_attr, read_dataset, write_h5
+from locmap._hdf5 import (
+    create_dataset,
+    open_h5,
+    read_attr,
+    read_bool_attr,
+    read_dataset,
+    read_int_attr,
+    read_json_attr,
+    read_str_attr,
+    write_h5,
+)
+from locmap._io import short_repr, single_line
 from locmap.errors import DatasetFormatError, InputError
 from traversability.data.trialset import (
     _COLUMNS,
@@ -87,14 +98,29 @@ def write_trialset(path: str | os.PathLike, trials: TrialSet) -> Path:
     return Path(path)
 
 
+_MISSING = object()
+
+
 def _json_attr(h5, key: str, path: str) -> Any:
-    raw = read_attr(h5, key, path)
-    if raw is None:
+    value = read_json_attr(h5, key, path, _MISSING, field=f"/@{key}")
+    if value is _MISSING:
         raise DatasetFormatError("missing attribute", path=path, field=f"/@{key}")
-    try:
-        return json.loads(raw)
-    except (TypeError, ValueError):
-        raise DatasetFormatError("not valid JSON", path=path, field=f"/@{key}") from None
+    return value
+
+
+def _read_column(h5, name: str, dtype: np.dtype, tail: tuple, path: str) -> np.ndarray:
+    a = read_dataset(h5, name, path)
+    if a.dtype.kind != dtype.kind or a.ndim != 1 + len(tail) or a.shape[1:] != tail:
+        raise DatasetFormatError(
+            f"expected {dtype} with shape {('N', *tail)}, got {a.dtype} {a.shape}",
+            path=path,
+            field=f"/{name}",
+        )
+    if dtype.kind == "i" and a.size:
+        info = np.iinfo(dtype)  # a wider integer would wrap around when converted
+        if a.min() < info.min or a.max() > info.max:
+            raise DatasetFormatError(f"values do not fit into {dtype}", path=path, field=f"/{name}")
+    return a
 
 
 def read_trialset(path: str | os.PathLike) -> TrialSet:
@@ -114,8 +140,8 @@ def read_trialset(path: str | os.PathLike) -> TrialSet:
     ------
     DatasetFormatError
         A missing, truncated or non-HDF5 file, another kind of file, an unsupported format
-        version, a missing or malformed dataset or attribute, or inconsistent columns; the
-        message names the file and the field.
+        version, a missing, damaged or malformed dataset or attribute, or inconsistent
+        columns; the message names the file and the field, on one line.
     """
     path = os.fspath(path)
     if os.path.isdir(path):
@@ -127,14 +153,14 @@ def read_trialset(path: str | os.PathLike) -> TrialSet:
         path = inner
     with open_h5(path) as h5:
         kind = read_attr(h5, "kind", path)
-        version = read_attr(h5, "format_version", path)
-        if kind != _KIND:
+        if not isinstance(kind, str) or kind != _KIND:
             raise DatasetFormatError(
-                f"not a TrialSet file (kind {kind!r}, expected {_KIND!r})",
+                f"not a TrialSet file (kind {short_repr(kind)}, expected {_KIND!r})",
                 path=path,
                 field="/@kind",
             )
-        if version is None or int(version) != FORMAT_VERSION:
+        version = read_int_attr(h5, "format_version", path, field="/@format_version")
+        if version != FORMAT_VERSION:
             raise DatasetFormatError(
                 f"format version {version!r} is not supported (this reader knows {FORMAT_VERSION})",
                 path=path,
@@ -156,13 +182,7 @@ def read_trialset(path: str | os.PathLike) -> TrialSet:
         data = {}
         n = None
         for name, (dtype, tail) in _COLUMNS.items():
-            a = read_dataset(h5, name, path)
-            if a.dtype.kind != dtype.kind or a.shape[1:] != tail or a.ndim != 1 + len(tail):
-                raise DatasetFormatError(
-                    f"expected {dtype} with shape {('N', *tail)}, got {a.dtype} {a.shape}",
-                    path=path,
-                    field=f"/{name}",
-                )
+            a = _read_column(h5, name, dtype, tail, path)
             if n is None:
                 n = a.shape[0]
             elif a.shape[0] != n:
@@ -175,11 +195,14 @@ def read_trialset(path: str | os.PathLike) -> TrialSet:
             if a.dtype.kind != kind:
                 raise DatasetFormatError(f"wrong dtype {a.dtype}", path=path, field=f"/{name}")
             data[name] = a
-        world_id = read_attr(h5, "world_id", path, "")
-        has_seed = read_attr(h5, "has_world_seed", path)
-        seed = int(read_attr(h5, "world_seed", path, -1)) if has_seed else None
+        world_id = read_str_attr(h5, "world_id", path, "", field="/@world_id")
+        has_seed = read_bool_attr(h5, "has_world_seed", path, False, field="/@has_world_seed")
+        seed = None
+        if has_seed:
+            seed = read_int_attr(h5, "world_seed", path, -1, field="/@world_seed")
     try:
-        return TrialSet(**data, world_id=str(world_id), world_seed=seed, config=config)
+        with np.errstate(all="ignore"):  # float16 -> float64 and the like: no warnings
+            return TrialSet(**data, world_id=world_id, world_seed=seed, config=config)
     except InputError as exc:
         field_name = str(exc).split(":", 1)[0].split("[", 1)[0]
-        raise DatasetFormatError(str(exc), path=path, field=f"/{field_name}") from None
+        raise DatasetFormatError(single_line(exc), path=path, field=f"/{field_name}") from None

@@ -26,7 +26,7 @@ import json
 import math
 from pathlib import Path
 
-from locmap.arguments import finite_float, positive_float, positive_int, seed
+from locmap.arguments import bounded_int, finite_float, positive_float, positive_int, seed
 
 __all__ = ["configure_baselines", "configure_train"]
 
@@ -259,7 +259,9 @@ def configure_train(parser: argparse.ArgumentParser):
     )
     parser.add_argument("--weights", help="local weights file to start from")
     parser.add_argument("--device", default="cpu", help="cpu or cuda[:N]")
-    parser.add_argument("--threads", type=positive_int, help="torch CPU threads (default: torch's)")
+    parser.add_argument(
+        "--threads", type=bounded_int(1, 1024), help="torch CPU threads, 1-1024 (default: torch's)"
+    )
     parser.add_argument("--resume", action="store_true", help="continue from --out/last.pt")
     parser.add_argument(
         "--no-mirror-average",

@@ -1,0 +1,1 @@
+"""Fuzz tests (hypothesis) of the file readers and of the command line."""
