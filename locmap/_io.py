@@ -41,6 +41,17 @@ def _final_mode(target: Path) -> int:
         return 0o666 & ~umask
 
 
+def _move_into_place(tmp: Path, target: Path, mode: int) -> None:
+    """Flush ``tmp`` to disk, give it ``mode`` and rename it over ``target`` (atomic)."""
+    fd = os.open(tmp, os.O_RDONLY)
+    try:
+        os.fsync(fd)
+    finally:
+        os.close(fd)
+    os.chmod(tmp, mode)
+    os.replace(tmp, target)
+
+
 @contextlib.contextmanager
 def atomic_path(path: str | os.PathLike, suffix: str | None = None) -> Iterator[Path]:
     """Yield a temporary path next to ``path``; on success it replaces ``path``.
@@ -71,13 +82,7 @@ def atomic_path(path: str | os.PathLike, suffix: str | None = None) -> Iterator[
     tmp = Path(tmp_name)
     try:
         yield tmp
-        fd = os.open(tmp, os.O_RDONLY)
-        try:
-            os.fsync(fd)
-        finally:
-            os.close(fd)
-        os.chmod(tmp, mode)
-        os.replace(tmp, target)
+        _move_into_place(tmp, target, mode)
     except BaseException:
         with contextlib.suppress(FileNotFoundError):
             tmp.unlink()

@@ -14,12 +14,14 @@ import sys
 
 __all__ = [
     "OneLineArgumentParser",
+    "at_least_two",
     "bounded_float",
     "bounded_int",
     "finite_float",
     "fraction",
     "nonnegative_float",
     "nonnegative_int",
+    "open_fraction",
     "positive_float",
     "positive_int",
     "seed",
@@ -82,6 +84,22 @@ def bounded_int(low: int, high: int):
 
     parse.__name__ = "bounded integer"
     return parse
+
+
+def at_least_two(text: str) -> int:
+    """An integer >= 2 (folds, a swarm, a sample that must split in two)."""
+    value = _integer(text)
+    if value < 2:
+        raise argparse.ArgumentTypeError(f"expected an integer >= 2, got {value}")
+    return value
+
+
+def open_fraction(text: str) -> float:
+    """A number strictly between 0 and 1 (a part that must leave some on either side)."""
+    value = _number(text)
+    if not 0 < value < 1:
+        raise argparse.ArgumentTypeError(f"expected a number in (0, 1), got {text}")
+    return value
 
 
 def nonnegative_int(text: str) -> int:

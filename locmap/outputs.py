@@ -273,7 +273,7 @@ class StagedOutputs:
         """Move every staged output into place (existing files keep their permissions)."""
         if self._done:
             return
-        from locmap._io import _final_mode
+        from locmap._io import _final_mode, _move_into_place
 
         for tmp, target, is_dir in self._staged:
             if is_dir:
@@ -287,15 +287,7 @@ class StagedOutputs:
                 continue
             if not os.path.lexists(tmp):
                 continue  # staged but never written: nothing to move
-            mode = _final_mode(target)
-            with contextlib.suppress(OSError):
-                fd = os.open(tmp, os.O_RDONLY)
-                try:
-                    os.fsync(fd)
-                finally:
-                    os.close(fd)
-            os.chmod(tmp, mode)
-            os.replace(tmp, target)
+            _move_into_place(tmp, target, _final_mode(target))
         self._done = True
 
     def abort(self) -> None:

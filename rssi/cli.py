@@ -4,23 +4,9 @@ from __future__ import annotations
 
 import argparse
 
-from locmap.arguments import finite_float, positive_int, seed
+from locmap.arguments import at_least_two, finite_float, positive_int, seed
 
 __all__ = ["configure_bench_rssi"]
-
-
-def _at_least_two(text: str) -> int:
-    """An integer >= 2 (k-fold, a swarm)."""
-    try:
-        value = int(text, 10)
-    except (TypeError, ValueError):
-        raise argparse.ArgumentTypeError(f"expected an integer >= 2, got {text!r}") from None
-    if value < 2:
-        raise argparse.ArgumentTypeError(f"expected an integer >= 2, got {value}")
-    return value
-
-
-_at_least_two.__name__ = "integer >= 2"
 
 
 def configure_bench_rssi(parser: argparse.ArgumentParser):
@@ -52,7 +38,7 @@ def configure_bench_rssi(parser: argparse.ArgumentParser):
     )
     parser.add_argument(
         "--folds",
-        type=_at_least_two,
+        type=at_least_two,
         default=10,
         help="k of the k-fold CV (10; every class needs at least k samples)",
     )
@@ -61,9 +47,7 @@ def configure_bench_rssi(parser: argparse.ArgumentParser):
         "--methods",
         help="comma-separated subset of bp,elm,fpg,epfpg,knn,rf (default: all)",
     )
-    parser.add_argument(
-        "--particles", type=_at_least_two, default=200, help="FPG/EP-FPG swarm size"
-    )
+    parser.add_argument("--particles", type=at_least_two, default=200, help="FPG/EP-FPG swarm size")
     parser.add_argument(
         "--iterations",
         type=positive_int,

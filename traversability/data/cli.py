@@ -13,7 +13,7 @@ import os
 import sys
 from pathlib import Path
 
-from locmap.arguments import bounded_float, finite_float, positive_int, seed
+from locmap.arguments import bounded_float, open_fraction, positive_int, seed
 from locmap.errors import DatasetFormatError, InputError, OutputPathError
 
 __all__ = ["configure_collect", "configure_repeat", "configure_strips"]
@@ -23,14 +23,6 @@ REPORT_NAME = "repeatability.json"
 #: Bounds of ``collect --collision-resolution`` in metres: finer grids cost memory and time
 #: quadratically (0.01 m is 25 times the cells of the 0.05 m default).
 COLLISION_RESOLUTION_RANGE_M = (0.01, 1.0)
-
-
-def _open_fraction(text: str) -> float:
-    """An argparse type: a number strictly between 0 and 1."""
-    value = finite_float(text)
-    if not 0.0 < value < 1.0:
-        raise argparse.ArgumentTypeError(f"expected a number in (0, 1), got {text}")
-    return value
 
 
 def _add_run_args(parser: argparse.ArgumentParser) -> None:
@@ -311,7 +303,7 @@ def configure_repeat(parser: argparse.ArgumentParser):
     parser.add_argument("--dataset", help="StripDataset: repeat only the trials of its test part")
     parser.add_argument(
         "--test-fraction",
-        type=_open_fraction,
+        type=open_fraction,
         default=0.2,
         help="of the --dataset split, in (0, 1) (0.2)",
     )

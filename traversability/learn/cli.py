@@ -26,7 +26,14 @@ import json
 import math
 from pathlib import Path
 
-from locmap.arguments import bounded_int, finite_float, positive_float, positive_int, seed
+from locmap.arguments import (
+    at_least_two,
+    bounded_int,
+    open_fraction,
+    positive_float,
+    positive_int,
+    seed,
+)
 
 __all__ = ["configure_baselines", "configure_train"]
 
@@ -39,26 +46,11 @@ _MAX_SYNTHETIC = 100_000
 _NA = "n/a"
 
 
-def _open_fraction(text: str) -> float:
-    """A number in (0, 1): a part of the strips that must leave some on either side."""
-    value = finite_float(text)
-    if not 0 < value < 1:
-        raise argparse.ArgumentTypeError(f"expected a number in (0, 1), got {text}")
-    return value
-
-
-def _at_least_two(text: str) -> int:
-    value = positive_int(text)
-    if value < 2:
-        raise argparse.ArgumentTypeError(f"expected an integer >= 2, got {value}")
-    return value
-
-
 def _add_data_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--dataset", required=True, help="StripDataset HDF5 file, or synthetic:N[:SEED]")
     p.add_argument("--out", required=True, help="output folder")
     p.add_argument("--seed", type=seed, default=0, help="seed of the split and the training")
-    p.add_argument("--test-fraction", type=_open_fraction, default=0.2, help="test part (0.2)")
+    p.add_argument("--test-fraction", type=open_fraction, default=0.2, help="test part (0.2)")
     p.add_argument(
         "--split",
         choices=("stratified", "region"),
@@ -254,9 +246,7 @@ def configure_train(parser: argparse.ArgumentParser):
     parser.add_argument("--class-weight", choices=("balanced", "none"), default="balanced")
     parser.add_argument("--use-variance", action="store_true", help="variance as 2nd channel")
     parser.add_argument("--max-time", type=positive_float, help="training time budget in s")
-    parser.add_argument(
-        "--max-train-samples", type=_at_least_two, help="train on at most this many"
-    )
+    parser.add_argument("--max-train-samples", type=at_least_two, help="train on at most this many")
     parser.add_argument("--weights", help="local weights file to start from")
     parser.add_argument("--device", default="cpu", help="cpu or cuda[:N]")
     parser.add_argument(
