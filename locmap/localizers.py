@@ -2,28 +2,167 @@
 
 They register themselves under ``ground-truth``, ``dead-reckoning`` and
 ``perturbed-truth`` when this module is imported (the registry imports it on first use).
+
+Every built-in factory carries ``check_params(**params)``: it checks a parameter set
+without building anything (a study calls it before any work) and raises a one-line
+:class:`~locmap.errors.ConfigError` naming the parameter; the factory calls the same check.
+:func:`bind_params`, :func:`check_number`, :func:`check_count`, :func:`check_flag` and
+:func:`check_noise` are the pieces such a check is made of (the SLAM factories use them too).
 """
 
 from __future__ import annotations
 
+import inspect
+import math
+import numbers
+from collections.abc import Callable, Mapping
+
 import numpy as np
 
-from locmap.errors import ConfigError
+from locmap.errors import ConfigError, LocmapError
 from locmap.geometry import se2_compose, se2_compose_jacobians, se2_relative, se3_from_xyz_quat
 from locmap.localization import LogStep, PoseEstimate, register
 from locmap.sensorlog import SensorNoise, as_noise
 
-__all__ = ["DeadReckoning", "GroundTruth", "PerturbedTruth"]
+__all__ = [
+    "DeadReckoning",
+    "GroundTruth",
+    "PerturbedTruth",
+    "bind_params",
+    "check_count",
+    "check_flag",
+    "check_noise",
+    "check_number",
+]
 
 
-def _nonneg(name: str, value) -> float:
+# ---------------------------------------------------------------------- parameter checks
+
+
+def bind_params(factory: Callable, params: Mapping, *, name: str | None = None) -> dict:
+    """``params`` bound to ``factory``'s signature, with its defaults filled in.
+
+    Parameters
+    ----------
+    factory : callable
+        A localizer factory (a class: its ``__init__`` without ``self``).
+    params : mapping
+        The parameters given.
+    name : str, optional
+        The localizer's name for the message (default: ``factory.name``).
+
+    Raises
+    ------
+    ConfigError
+        A parameter the factory does not take (the message lists those it takes).
+    """
+    label = name or getattr(factory, "name", None) or getattr(factory, "__name__", "localizer")
+    sig = inspect.signature(factory)
     try:
-        v = float(value)
-    except (TypeError, ValueError):
-        raise ConfigError(f"{name}: expected a number, got {value!r}") from None
-    if not np.isfinite(v) or v < 0:
-        raise ConfigError(f"{name}: must be finite and >= 0, got {value!r}")
+        bound = sig.bind(**params)
+    except TypeError as exc:
+        unknown = sorted(str(k) for k in params if k not in sig.parameters)
+        takes = ", ".join(sig.parameters) or "no parameters"
+        if unknown:
+            what = "parameter" if len(unknown) == 1 else "parameters"
+            raise ConfigError(
+                f"{label}: unknown {what} {', '.join(map(repr, unknown))} (it takes {takes})"
+            ) from None
+        raise ConfigError(f"{label}: {exc}") from None
+    bound.apply_defaults()
+    return dict(bound.arguments)
+
+
+def _is_number(value) -> bool:
+    return isinstance(value, numbers.Real) and not isinstance(value, bool | np.bool_)
+
+
+def check_number(
+    name: str,
+    value,
+    *,
+    low: float | None = None,
+    high: float | None = None,
+    low_open: bool = False,
+    high_open: bool = False,
+) -> float:
+    """``value`` as a finite float in the given range, or a ConfigError naming ``name``.
+
+    Booleans, strings, NaN and infinities are refused. ``low`` / ``high`` bound the range
+    (closed unless ``low_open`` / ``high_open``).
+    """
+    if low is not None and high is not None:
+        what = f"a number in {'(' if low_open else '['}{low:g}, {high:g}{')' if high_open else ']'}"
+    elif low is not None:
+        what = f"a finite number {'>' if low_open else '>='} {low:g}"
+    elif high is not None:
+        what = f"a finite number {'<' if high_open else '<='} {high:g}"
+    else:
+        what = "a finite number"
+    if not _is_number(value) or not math.isfinite(float(value)):
+        raise ConfigError(f"{name}: expected {what}, got {value!r}")
+    v = float(value)
+    too_low = low is not None and (v <= low if low_open else v < low)
+    too_high = high is not None and (v >= high if high_open else v > high)
+    if too_low or too_high:
+        raise ConfigError(f"{name}: expected {what}, got {value!r}")
     return v
+
+
+def check_count(name: str, value, *, low: int = 1, high: int | None = None) -> int:
+    """``value`` as an int in [low, high] (no bools, no floats), or a ConfigError."""
+    what = f"an integer >= {low}" if high is None else f"an integer in [{low}, {high}]"
+    if not isinstance(value, numbers.Integral) or isinstance(value, bool | np.bool_):
+        raise ConfigError(f"{name}: expected {what}, got {value!r}")
+    if value < low or (high is not None and value > high):
+        raise ConfigError(f"{name}: expected {what}, got {int(value)}")
+    return int(value)
+
+
+def check_flag(name: str, value, *, allow_none: bool = False) -> bool | None:
+    """``value`` if it is True or False (or None with ``allow_none``), else a ConfigError."""
+    if isinstance(value, bool) or (allow_none and value is None):
+        return value
+    what = "true, false or none" if allow_none else "true or false"
+    raise ConfigError(f"{name}: expected {what}, got {value!r}")
+
+
+def check_noise(noise, *, name: str = "noise") -> SensorNoise:
+    """The :class:`SensorNoise` of a ``noise`` parameter: None, a SensorNoise or a table.
+
+    A table may hold only SensorNoise's fields, each a finite number >= 0
+    (``odom_lateral_per_m`` may also be None).
+
+    Raises
+    ------
+    ConfigError
+        Another type, an unknown field or a bad value (named as ``noise.FIELD``).
+    """
+    import dataclasses
+
+    if noise is None or isinstance(noise, SensorNoise):
+        return as_noise(noise)
+    if not isinstance(noise, Mapping):
+        raise ConfigError(
+            f"{name}: expected a table of SensorNoise fields (or none), got {noise!r}"
+        )
+    fields = [f.name for f in dataclasses.fields(SensorNoise)]
+    unknown = sorted(str(k) for k in noise if k not in fields)
+    if unknown:
+        raise ConfigError(
+            f"{name}: unknown field(s) {', '.join(map(repr, unknown))} "
+            f"(SensorNoise has {', '.join(fields)})"
+        )
+    values = {}
+    for key, value in noise.items():
+        if key == "odom_lateral_per_m" and value is None:
+            values[key] = None
+            continue
+        values[key] = check_number(f"{name}.{key}", value, low=0.0)
+    try:
+        return SensorNoise(**values)
+    except (LocmapError, TypeError, ValueError) as exc:  # a rule of SensorNoise's own
+        raise ConfigError(f"{name}: {exc}") from None
 
 
 def _propagate(pose: np.ndarray, P: np.ndarray, u: np.ndarray, Q: np.ndarray):
@@ -37,6 +176,11 @@ class GroundTruth:
 
     name = "ground-truth"
     uses_truth = True
+
+    @classmethod
+    def check_params(cls, **params) -> None:
+        """Ground truth takes no parameters: any one given is refused (ConfigError)."""
+        bind_params(cls, params)
 
     def reset(self, initial: PoseEstimate, *, seed: int | None = None) -> None:
         """Nothing to reset: every step is the truth."""
@@ -64,8 +208,13 @@ class DeadReckoning:
     name = "dead-reckoning"
     uses_truth = False
 
+    @classmethod
+    def check_params(cls, **params) -> None:
+        """Check the parameters without building anything (ConfigError naming the bad one)."""
+        check_noise(bind_params(cls, params)["noise"])
+
     def __init__(self, noise: SensorNoise | dict | None = None) -> None:
-        self.noise = as_noise(noise)
+        self.noise = check_noise(noise)
         self._pose = np.zeros(3)
         self._P = np.zeros((3, 3))
 
@@ -112,6 +261,15 @@ class PerturbedTruth:
     name = "perturbed-truth"
     uses_truth = True
 
+    @classmethod
+    def check_params(cls, **params) -> None:
+        """Check the parameters without building anything (ConfigError naming the bad one).
+
+        Every drift and white-noise standard deviation must be a finite number >= 0.
+        """
+        for key, value in bind_params(cls, params).items():
+            check_number(key, value, low=0.0)
+
     def __init__(
         self,
         drift_xy_per_m: float = 0.02,
@@ -120,11 +278,11 @@ class PerturbedTruth:
         white_xy_m: float = 0.0,
         white_yaw_rad: float = 0.0,
     ) -> None:
-        self.drift_xy_per_m = _nonneg("drift_xy_per_m", drift_xy_per_m)
-        self.drift_yaw_per_m = _nonneg("drift_yaw_per_m", drift_yaw_per_m)
-        self.drift_yaw_per_rad = _nonneg("drift_yaw_per_rad", drift_yaw_per_rad)
-        self.white_xy_m = _nonneg("white_xy_m", white_xy_m)
-        self.white_yaw_rad = _nonneg("white_yaw_rad", white_yaw_rad)
+        self.drift_xy_per_m = check_number("drift_xy_per_m", drift_xy_per_m, low=0.0)
+        self.drift_yaw_per_m = check_number("drift_yaw_per_m", drift_yaw_per_m, low=0.0)
+        self.drift_yaw_per_rad = check_number("drift_yaw_per_rad", drift_yaw_per_rad, low=0.0)
+        self.white_xy_m = check_number("white_xy_m", white_xy_m, low=0.0)
+        self.white_yaw_rad = check_number("white_yaw_rad", white_yaw_rad, low=0.0)
         self._rng = np.random.default_rng(0)
         self._est = np.zeros(3)
         self._prev_truth: np.ndarray | None = None

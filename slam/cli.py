@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import argparse
 
+from locmap.arguments import positive_int, seed
+
 __all__ = ["configure_bench_slam"]
 
 # the groups of slam.bench.GROUPS (not imported: this module must stay cheap to import)
@@ -25,9 +27,13 @@ def configure_bench_slam(parser: argparse.ArgumentParser):
         choices=_GROUPS,
         help="benchmark to run (repeatable; default: all)",
     )
-    parser.add_argument("--runs", type=int, default=50, help="Monte Carlo runs (default 50)")
-    parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--workers", type=int, default=1, help="processes for the Monte Carlo runs")
+    parser.add_argument(
+        "--runs", type=positive_int, default=50, help="Monte Carlo runs (default 50)"
+    )
+    parser.add_argument("--seed", type=seed, default=0, help="in [0, 2**32 - 1] (default 0)")
+    parser.add_argument(
+        "--workers", type=positive_int, default=1, help="processes for the Monte Carlo runs"
+    )
     parser.add_argument("--log", help="also score every SLAM localizer on this SensorLog (HDF5)")
     parser.add_argument(
         "--quick", action="store_true", help="small sizes (a smoke test, not the reported figures)"
@@ -37,11 +43,17 @@ def configure_bench_slam(parser: argparse.ArgumentParser):
 
 
 def _run(args: argparse.Namespace) -> int:
+    import os
     from itertools import groupby
 
     from locmap.bench import format_table, json_line
+    from locmap.errors import InputError
     from slam.bench import bench_slam
 
+    if args.log is not None and not os.path.isfile(args.log):
+        # before any benchmark runs: a missing log or a folder is one line naming it
+        what = "is a folder, not a SensorLog file" if os.path.isdir(args.log) else "not found"
+        raise InputError(f"--log {args.log}: {what}")
     rows = bench_slam(
         quick=args.quick,
         what=args.what,

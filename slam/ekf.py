@@ -34,6 +34,7 @@ from scipy.linalg import blas
 from locmap.errors import ConfigError, InputError
 from locmap.geometry import wrap_angle
 from locmap.localization import LogStep, PoseEstimate, register
+from locmap.localizers import bind_params, check_noise, check_number
 from locmap.sensorlog import SensorNoise, as_noise
 from slam.association import (
     DEFAULT_GATE,
@@ -132,6 +133,19 @@ class EKFSlam:
     name = "ekf-slam"
     uses_truth = False
 
+    @classmethod
+    def check_params(cls, **params) -> None:
+        """Check the parameters without building anything (ConfigError naming the bad one)."""
+        p = bind_params(cls, params)
+        check_noise(p["noise"])
+        check_association(
+            p["association"],
+            check_number("gate", p["gate"]),
+            check_number("new_threshold", p["new_threshold"]),
+        )
+        check_probability("jcbb_prob", check_number("jcbb_prob", p["jcbb_prob"]))
+        check_number("z_std_per_m", p["z_std_per_m"], low=0.0)
+
     def __init__(
         self,
         noise: SensorNoise | dict | None = None,
@@ -141,6 +155,14 @@ class EKFSlam:
         jcbb_prob: float = 0.95,
         z_std_per_m: float = DEFAULT_Z_STD_PER_M,
     ) -> None:
+        self.check_params(
+            noise=noise,
+            association=association,
+            gate=gate,
+            new_threshold=new_threshold,
+            jcbb_prob=jcbb_prob,
+            z_std_per_m=z_std_per_m,
+        )
         self.noise = as_noise(noise)
         self._R = measurement_cov(self.noise)
         self._R3 = measurement_cov3(self.noise)

@@ -40,9 +40,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from locmap.errors import ConfigError, InputError
+from locmap.errors import InputError
 from locmap.geometry import wrap_angle
 from locmap.localization import LogStep, PoseEstimate, register
+from locmap.localizers import bind_params, check_count, check_noise, check_number
 from locmap.sensorlog import SensorNoise, as_noise
 from slam._particles import (
     effective_sample_size,
@@ -75,7 +76,18 @@ from slam.models import check_step
 #: 0.02, 0.07 at 0.035, 0.05 at 0.05, 0.06 at 0.1; FastSLAM 1.0 alike.
 PARTICLE_Z_STD_PER_M = 0.05
 
-__all__ = ["FastSLAM1", "FastSLAM2", "effective_sample_size", "systematic_resample"]
+__all__ = [
+    "MAX_PARTICLES",
+    "FastSLAM1",
+    "FastSLAM2",
+    "effective_sample_size",
+    "systematic_resample",
+]
+
+
+#: The most particles a FastSLAM filter takes (each holds its own landmark map: a
+#: million would need gigabytes before the first landmark).
+MAX_PARTICLES = 100_000
 
 
 class _FastSLAM:
@@ -88,6 +100,24 @@ class _FastSLAM:
     covariance_is_uncertainty = False
     _version = 1
 
+    @classmethod
+    def check_params(cls, **params) -> None:
+        """Check the parameters without building anything (ConfigError naming the bad one).
+
+        ``n_particles`` is an integer in [1, :data:`MAX_PARTICLES`].
+        """
+        p = bind_params(cls, params)
+        check_noise(p["noise"])
+        check_association(
+            p["association"],
+            check_number("gate", p["gate"]),
+            check_number("new_threshold", p["new_threshold"]),
+        )
+        check_probability("jcbb_prob", check_number("jcbb_prob", p["jcbb_prob"]))
+        check_number("z_std_per_m", p["z_std_per_m"], low=0.0)
+        check_count("n_particles", p["n_particles"], low=1, high=MAX_PARTICLES)
+        check_number("resample_threshold", p["resample_threshold"], low=0.0, high=1.0)
+
     def __init__(
         self,
         noise: SensorNoise | dict | None = None,
@@ -99,32 +129,24 @@ class _FastSLAM:
         jcbb_prob: float = 0.95,
         z_std_per_m: float = PARTICLE_Z_STD_PER_M,
     ) -> None:
+        self.check_params(
+            noise=noise,
+            n_particles=n_particles,
+            association=association,
+            gate=gate,
+            new_threshold=new_threshold,
+            resample_threshold=resample_threshold,
+            jcbb_prob=jcbb_prob,
+            z_std_per_m=z_std_per_m,
+        )
         self.noise = as_noise(noise)
-        if isinstance(n_particles, bool) or not isinstance(n_particles, (int, np.integer)):
-            raise ConfigError(f"n_particles: expected an integer, got {n_particles!r}")
-        if n_particles < 1:
-            raise ConfigError(f"n_particles: must be >= 1, got {n_particles}")
-        self.n_particles = int(n_particles)
+        self.n_particles = int(n_particles)  # checked above, as every value here
         self.association, self.gate, self.new_threshold = check_association(
             association, gate, new_threshold
         )
-        try:
-            self.resample_threshold = float(resample_threshold)
-        except (TypeError, ValueError):
-            raise ConfigError(
-                f"resample_threshold: expected a number, got {resample_threshold!r}"
-            ) from None
-        if not 0 <= self.resample_threshold <= 1:
-            raise ConfigError(
-                f"resample_threshold: a fraction in [0, 1], got {resample_threshold!r}"
-            )
-        self.jcbb_prob = check_probability("jcbb_prob", jcbb_prob)
-        try:
-            self.z_std_per_m = float(z_std_per_m)
-        except (TypeError, ValueError):
-            raise ConfigError(f"z_std_per_m: expected a number, got {z_std_per_m!r}") from None
-        if not (np.isfinite(self.z_std_per_m) and self.z_std_per_m >= 0):
-            raise ConfigError(f"z_std_per_m: must be finite and >= 0, got {z_std_per_m!r}")
+        self.resample_threshold = float(resample_threshold)
+        self.jcbb_prob = float(jcbb_prob)
+        self.z_std_per_m = float(z_std_per_m)
         self._planar = PlanarMode(self.noise, self.gate, self.new_threshold)
         self._height: HeightMode | None = None  # built on the first step with elevation
         self.n_resamples = 0

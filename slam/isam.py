@@ -40,6 +40,7 @@ import numpy as np
 
 from locmap.errors import ConfigError, InputError
 from locmap.localization import LogStep, PoseEstimate, register
+from locmap.localizers import bind_params, check_count, check_flag, check_noise, check_number
 from locmap.sensorlog import SensorNoise, as_noise
 from locmap.trajectory import Trajectory
 from slam.association import (
@@ -141,6 +142,25 @@ class ISAM2Slam(Pose3Steps):
     name = "isam2"
     uses_truth = False
 
+    @classmethod
+    def check_params(cls, **params) -> None:
+        """Check the parameters without building anything (ConfigError naming the bad one)."""
+        p = bind_params(cls, params)
+        check_noise(p["noise"])
+        check_association(
+            p["association"],
+            check_number("gate", p["gate"]),
+            check_number("new_threshold", p["new_threshold"]),
+        )
+        check_probability("jcbb_prob", check_number("jcbb_prob", p["jcbb_prob"]))
+        check_number("z_std_per_m", p["z_std_per_m"], low=0.0)
+        check_number("candidate_radius_m", p["candidate_radius_m"], low=0.0, low_open=True)
+        check_number("relinearize_threshold", p["relinearize_threshold"], low=0.0, low_open=True)
+        check_count("relinearize_skip", p["relinearize_skip"], low=1)
+        check_flag("final_batch", p["final_batch"])
+        check_flag("root_marginal", p["root_marginal"], allow_none=True)
+        check_flag("fold_blind_steps", p["fold_blind_steps"])
+
     def __init__(
         self,
         noise: SensorNoise | dict | None = None,
@@ -156,6 +176,20 @@ class ISAM2Slam(Pose3Steps):
         root_marginal: bool | None = None,
         fold_blind_steps: bool = True,
     ) -> None:
+        self.check_params(
+            noise=noise,
+            association=association,
+            gate=gate,
+            new_threshold=new_threshold,
+            jcbb_prob=jcbb_prob,
+            candidate_radius_m=candidate_radius_m,
+            relinearize_threshold=relinearize_threshold,
+            relinearize_skip=relinearize_skip,
+            final_batch=final_batch,
+            z_std_per_m=z_std_per_m,
+            root_marginal=root_marginal,
+            fold_blind_steps=fold_blind_steps,
+        )
         if root_marginal is not None and not isinstance(root_marginal, bool):
             raise ConfigError(f"root_marginal: expected true, false or None, got {root_marginal!r}")
         self.root_marginal = root_marginal

@@ -1,7 +1,7 @@
 """Benchmarks of the traversability data stage (``collect``, ``strips``) and the bench options.
 
-The command-line options of those two and of ``models`` (:mod:`traversability.bench_models`)
-are here too.
+The command-line options of those two are here too, and those of ``models``
+(:mod:`traversability.bench_models`) are imported from there.
 
 ``collect`` (``locmap bench collect``):
 
@@ -14,7 +14,9 @@ are here too.
 - ``class_balance``: traversable fraction, fail types and the time distribution of the
   (serial) sample; with ``balance=N`` of N more trials per world (lunar-v0, mars-v0).
 - ``collect_full_plan`` (``full_plan=True``): the whole plan collected as ``locmap collect``
-  does, timed end to end, followed by its ``class_balance``.
+  does, timed end to end, followed by its ``class_balance``. With ``out`` the collection is
+  kept there: checked before any work, written beside it and moved into place only when
+  the whole benchmark succeeded (an existing folder that holds files needs ``force``).
 
 ``strips`` (``locmap bench strips``): the rate of both strip paths (strips/s) and their RMS
 difference on a lunar-like synthetic HeightMap: fractal (power-law spectrum) terrain with
@@ -29,8 +31,12 @@ from __future__ import annotations
 
 import argparse
 import math
+import os
 import time
 from collections.abc import Sequence
+
+from locmap.arguments import bounded_float, nonnegative_int, positive_int, seed
+from traversability.bench_models import check_options, configure_bench_models
 
 __all__ = [
     "bench_collect",
@@ -39,6 +45,11 @@ __all__ = [
     "configure_bench_models",
     "configure_bench_strips",
 ]
+
+
+def _world_input(world: str | None) -> dict:
+    """``{"--world": world}`` when the world is a file (a world id is no input path)."""
+    return {"--world": world} if world is not None and os.path.isfile(world) else {}
 
 
 # ---------------------------------------------------------------------- collect
@@ -232,6 +243,7 @@ def bench_collect(
     rate_only: bool = False,
     full_plan: bool = False,
     out: str | None = None,
+    force: bool = False,
 ) -> list[dict]:
     """Trial collection: trials/s per process and with workers, strip cutting, class balance.
 
@@ -256,25 +268,58 @@ def bench_collect(
     full_plan : bool
         Also collect the world's whole plan with ``workers`` (lunar-v0: 21 min on 2 cores).
     out : str, optional
-        With ``full_plan``: keep the collection in this folder.
+        With ``full_plan``: keep the collection in this folder (written beside it and moved
+        into place only when the whole benchmark succeeded).
+    force : bool
+        Replace an ``out`` folder that already holds files.
 
     Returns
     -------
     list of dict
         ``collect_full_plan`` and its ``class_balance`` (with ``full_plan``), then
         ``collect_rate``, ``strip_rate``, ``class_balance`` and the balance rows.
-    """
-    import tempfile
 
-    from traversability import TrialParams, TrialRunner, collect_trials, plan_world
+    Raises
+    ------
+    ConfigError, OutputPathError
+        Before any work: a bad count, seed or resolution; ``out`` without ``full_plan`` or
+        unusable (:func:`locmap.outputs.check_output_dir`).
+    """
+    from locmap.errors import ConfigError
+    from locmap.outputs import StagedOutputs, check_output_dir
+
+    check_options(seed, counts={"trials": trials, "workers": workers}, nonneg={"balance": balance})
+    if out is not None:
+        if not full_plan:
+            raise ConfigError("--out keeps the --full-plan collection: add --full-plan")
+        check_output_dir(
+            out, option="--out", inputs=_world_input(world), force=force, resume_flag=None
+        )
+
+    from traversability import TrialParams
 
     world = world or ("tiny-v0" if quick else "lunar-v0")
     trials = trials if trials is not None else (4 if quick else 32)
     workers = workers if workers is not None else (1 if quick else 2)
     params = TrialParams(collision_resolution_m=resolution)
+    # the kept collection replaces ``out`` only when every row was measured
+    with StagedOutputs() as staged:
+        folder = staged.dir(out) if out is not None else None
+        rows = _collect_rows(
+            world, trials, workers, balance, seed, params, rate_only, full_plan, folder
+        )
+    return rows
+
+
+def _collect_rows(world, trials, workers, balance, seed, params, rate_only, full_plan, folder):
+    """The rows of :func:`bench_collect` (the full plan collected into ``folder``)."""
+    import tempfile
+
+    from traversability import TrialRunner, collect_trials, plan_world
+
     rows: list[dict] = []
     if full_plan:
-        row, full = _full_plan(world, workers, params, out)
+        row, full = _full_plan(world, workers, params, folder)
         rows += [row, _balance_row(full, world, "the whole plan")]
     row, ts = _collect_rate(world, trials, workers, seed, params)
     rows.append(row)
@@ -379,7 +424,14 @@ def bench_strips(
     list of dict
         Per resolution: ``strips_bilinear``, ``strips_clough_tocher`` (one process, and with
         ``workers``), ``strips_difference``.
+
+    Raises
+    ------
+    ConfigError
+        A count below 1, a bad seed, or a resolution that is not a number > 0.
     """
+    counts = {"ct_strips": ct_strips, "bilinear_strips": bilinear_strips, "workers": workers}
+    check_options(seed, counts=counts, positive={"resolutions": resolutions})
     import numpy as np
 
     from traversability import cut_strips
@@ -476,18 +528,35 @@ def configure_bench_collect(parser: argparse.ArgumentParser):
         "starts, class balance. Example: locmap bench collect --world lunar-v0 --trials 32"
     )
     parser.add_argument("--world", help="world id (lunar-v0; tiny-v0 with --quick)")
-    parser.add_argument("--trials", type=int, help="trials of the rate sample (32)")
-    parser.add_argument("--workers", type=int, help="processes of the parallel run (2)")
-    parser.add_argument("--balance", type=int, default=0, help="extra trials per world")
-    parser.add_argument("--resolution", type=float, default=0.05, help="collision cell (m)")
-    parser.add_argument("--seed", type=int, default=0)
+    from traversability.data.cli import COLLISION_RESOLUTION_RANGE_M
+
+    lo, hi = COLLISION_RESOLUTION_RANGE_M
+    parser.add_argument("--trials", type=positive_int, help="trials of the rate sample (32)")
+    parser.add_argument("--workers", type=positive_int, help="processes of the parallel run (2)")
+    parser.add_argument(
+        "--balance", type=nonnegative_int, default=0, help="extra trials per world (0)"
+    )
+    parser.add_argument(
+        "--resolution",
+        type=bounded_float(lo, hi),
+        default=0.05,
+        help=f"collision cell in m, {lo:g}..{hi:g} (0.05)",
+    )
+    parser.add_argument("--seed", type=seed, default=0, help="in [0, 2**32 - 1] (0)")
     parser.add_argument("--rate-only", action="store_true", help="skip strips and balance")
     parser.add_argument(
         "--full-plan",
         action="store_true",
         help="also time the world's whole plan with --workers (lunar-v0: 21 min on 2 cores)",
     )
-    parser.add_argument("--out", help="with --full-plan: keep the collection in this folder")
+    parser.add_argument(
+        "--out",
+        help="with --full-plan: keep the collection in this folder (moved into place only "
+        "when the whole benchmark succeeded)",
+    )
+    parser.add_argument(
+        "--force", action="store_true", help="replace an --out folder that already holds files"
+    )
     parser.add_argument("--quick", action="store_true", help="tiny-v0, 4 trials, one process")
 
     def options(args):
@@ -496,6 +565,7 @@ def configure_bench_collect(parser: argparse.ArgumentParser):
             "rate_only": args.rate_only,
             "full_plan": args.full_plan,
             "out": args.out,
+            "force": args.force,
         }
 
     return _printer(lambda: bench_collect, options)
@@ -508,10 +578,10 @@ def configure_bench_strips(parser: argparse.ArgumentParser):
         "process and --workers) and their difference, on lunar-like synthetic maps at 5 cm "
         "and 3 cm."
     )
-    parser.add_argument("--ct-strips", type=int, help="Clough-Tocher strips (48)")
-    parser.add_argument("--bilinear-strips", type=int, help="bilinear strips (2048)")
-    parser.add_argument("--workers", type=int, help="processes for the parallel run (2)")
-    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--ct-strips", type=positive_int, help="Clough-Tocher strips (48)")
+    parser.add_argument("--bilinear-strips", type=positive_int, help="bilinear strips (2048)")
+    parser.add_argument("--workers", type=positive_int, help="processes for the parallel run (2)")
+    parser.add_argument("--seed", type=seed, default=0, help="in [0, 2**32 - 1] (0)")
     parser.add_argument("--quick", action="store_true", help="a few strips, one process")
 
     def options(args):
@@ -519,47 +589,3 @@ def configure_bench_strips(parser: argparse.ArgumentParser):
         return {k: getattr(args, k) for k in keys}
 
     return _printer(lambda: bench_strips, options)
-
-
-def configure_bench_models(parser: argparse.ArgumentParser):
-    """Add the options of ``locmap bench models``; return its handler."""
-    parser.description = (
-        "Every traversability model (compact CNN, the thesis CNNs through timm) and every "
-        "baseline fitted on one stratified 80/20 split and scored on its test part "
-        "(accuracy, balanced accuracy, AUC, time RMSE / MAE, FLOPs, parameters, strips/s), "
-        "one JSON object per line; the last lines check the targets and name the report. "
-        "Data: --dataset strips.h5 or --synthetic N synthetic strips. The defaults take "
-        "about 20 min on 2 cores."
-    )
-    parser.add_argument("--dataset", help="StripDataset HDF5 (default: synthetic strips)")
-    parser.add_argument("--synthetic", type=int, help="number of synthetic strips (8000)")
-    parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--epochs", type=int, help="compact net epochs (15)")
-    parser.add_argument("--budget-s", type=float, help="s per large model and task (45)")
-    parser.add_argument("--large-train", type=int, help="training strips of a large model (1500)")
-    parser.add_argument(
-        "--large-test",
-        type=int,
-        help="large models are scored on a stratified subset of this many test strips (400)",
-    )
-    parser.add_argument("--models", nargs="*", help="subset of models (default: all)")
-    parser.add_argument("--no-baselines", action="store_true")
-    parser.add_argument("--upd-max-iter", type=int, help="UPD MLP epochs (60)")
-    parser.add_argument("--device", default="cpu")
-    parser.add_argument("--threads", type=int, default=2)
-    parser.add_argument("--out", help="report folder (results/bench_models)")
-    parser.add_argument("--quick", action="store_true", help="a small data set, the compact net")
-
-    def options(args):
-        keys = (
-            "quick", "dataset", "synthetic", "seed", "epochs", "budget_s", "large_train",
-            "large_test", "models", "upd_max_iter", "device", "threads", "out",
-        )  # fmt: skip
-        return {k: getattr(args, k) for k in keys} | {"baselines": not args.no_baselines}
-
-    def models():
-        from traversability.bench_models import bench_models
-
-        return bench_models
-
-    return _printer(models, options)

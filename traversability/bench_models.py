@@ -25,10 +25,59 @@ machine needs less (the compact net trains at ~1300 strips/s there).
 
 from __future__ import annotations
 
+import argparse
 import time
 from collections.abc import Sequence
+from pathlib import Path
 
-__all__ = ["bench_models"]
+from locmap.arguments import positive_float, positive_int, seed
+
+__all__ = ["bench_models", "check_options", "configure_bench_models"]
+
+
+def check_options(seed_value=0, *, counts=None, nonneg=None, positive=None) -> None:
+    """The options of a benchmark, before any work (a one-line ConfigError naming one).
+
+    Parameters
+    ----------
+    seed_value : int
+        A seed in [0, 2**32 - 1].
+    counts, nonneg : dict, optional
+        Integers >= 1 and >= 0 by name (a None count keeps its default).
+    positive : dict, optional
+        Finite numbers > 0 by name (a value, or a sequence of them).
+    """
+    import math
+    import numbers
+
+    from locmap.errors import ConfigError
+    from locmap.outputs import check_seed
+
+    check_seed(seed_value, name="seed")
+    for low, values in ((1, counts or {}), (0, nonneg or {})):
+        for name, v in values.items():
+            if v is not None and (
+                isinstance(v, bool) or not isinstance(v, numbers.Integral) or v < low
+            ):
+                raise ConfigError(f"{name}: expected an integer >= {low}, got {v!r}")
+    for name, value in (positive or {}).items():
+        for v in value if isinstance(value, Sequence) else [value]:
+            ok = isinstance(v, numbers.Real) and not isinstance(v, bool) and math.isfinite(v)
+            if v is not None and not (ok and v > 0):
+                raise ConfigError(f"{name}: expected a finite number > 0, got {v!r}")
+
+
+def _check_models(models: Sequence[str]) -> None:
+    """Every name a registered model (a one-line UnknownNameError naming the first other)."""
+    from locmap.errors import UnknownNameError
+    from traversability import available_models
+
+    known = available_models()
+    for name in models:
+        if name not in known:
+            raise UnknownNameError(
+                f"--models: unknown model {name!r}; available: {', '.join(known)}"
+            )
 
 
 def _cnn_rows(emit, name, ds, tr, te, cfg_kw, device, timing_batch, subset=None):
@@ -84,6 +133,7 @@ def bench_models(
     device: str = "cpu",
     threads: int = 2,
     out: str | None = None,
+    force: bool = False,
 ) -> list[dict]:
     """Every model and baseline on one split, and the targets of the models issue.
 
@@ -115,7 +165,11 @@ def bench_models(
     threads : int
         torch CPU threads (restored afterwards).
     out : str, optional
-        Report folder (``results/bench_models``).
+        Report folder (``results/bench_models``, which a run replaces). It is checked
+        before any work, written beside its place and moved there (as a whole) only when
+        the whole benchmark succeeded.
+    force : bool
+        Replace an ``out`` folder that already holds files.
 
     Returns
     -------
@@ -123,7 +177,38 @@ def bench_models(
         ``models_setup``, one ``models`` row per (model, fit, task) (``models_test_subset``
         rows on the subset), ``models_targets``, and ``models_report`` (and
         ``models_report_subset``) naming the report files.
+
+    Raises
+    ------
+    ConfigError, OutputPathError
+        Before any work: a bad count, seed, budget or model name; an unusable ``out``
+        (:func:`locmap.outputs.check_output_dir`).
     """
+    from locmap.outputs import StagedOutputs, check_output_dir
+
+    counts = {
+        "synthetic": synthetic,
+        "epochs": epochs,
+        "large_train": large_train,
+        "large_test": large_test,
+        "upd_max_iter": upd_max_iter,
+        "threads": threads,
+    }
+    check_options(seed, counts=counts, positive={"budget_s": budget_s})
+    default_out = out is None
+    if default_out:
+        out = "results/bench_models_quick" if quick else "results/bench_models"
+    # the benchmark's own folder is replaced; another one that holds files needs force
+    check_output_dir(
+        out,
+        option="--out",
+        inputs={"--dataset": dataset},
+        force=force or default_out,
+        resume_flag=None,
+    )
+    if models is not None:
+        _check_models(models)
+
     from traversability import jsonable
 
     synthetic = synthetic if synthetic is not None else (300 if quick else 8000)
@@ -134,8 +219,6 @@ def bench_models(
     upd_max_iter = upd_max_iter if upd_max_iter is not None else (5 if quick else 60)
     if models is None and quick:
         models = ("compact",)
-    if out is None:
-        out = "results/bench_models_quick" if quick else "results/bench_models"
     rows_out: list[dict] = []
 
     def emit(row: dict) -> None:
@@ -145,22 +228,25 @@ def bench_models(
 
     threads_before = torch.get_num_threads()
     try:
-        _run(
-            emit,
-            dataset=dataset,
-            synthetic=synthetic,
-            seed=seed,
-            epochs=epochs,
-            budget_s=budget_s,
-            large_train=large_train,
-            large_test=large_test,
-            models=models,
-            baselines=baselines,
-            upd_max_iter=upd_max_iter,
-            device=device,
-            threads=threads,
-            out=out,
-        )
+        # every report file goes to a temporary folder that replaces ``out`` on success
+        with StagedOutputs() as staged:
+            _run(
+                emit,
+                dataset=dataset,
+                synthetic=synthetic,
+                seed=seed,
+                epochs=epochs,
+                budget_s=budget_s,
+                large_train=large_train,
+                large_test=large_test,
+                models=models,
+                baselines=baselines,
+                upd_max_iter=upd_max_iter,
+                device=device,
+                threads=threads,
+                out=out,
+                folder=staged.dir(out),
+            )
     finally:
         torch.set_num_threads(threads_before)
     return rows_out
@@ -182,8 +268,13 @@ def _run(
     device,
     threads,
     out,
+    folder,
 ) -> None:
-    """The benchmark; every row goes through ``emit`` as soon as it is measured."""
+    """The benchmark; every row goes through ``emit`` as soon as it is measured.
+
+    The report files are written into ``folder``; the rows name them as they will be, in
+    ``out``.
+    """
     import torch
 
     from traversability import (
@@ -330,8 +421,72 @@ def _run(
             )
     checks["total_s"] = time.perf_counter() - t_all
     emit(checks)
-    paths = write_report(test_rows, out, meta={**meta, "targets": checks})
-    emit({"bench": "models_report", **{k: str(v) for k, v in paths.items()}})
+
+    def final(paths: dict) -> dict:
+        return {k: str(Path(out) / Path(v).relative_to(folder)) for k, v in paths.items()}
+
+    paths = write_report(test_rows, folder, meta={**meta, "targets": checks})
+    emit({"bench": "models_report", **final(paths)})
     if len(te_sub) < len(te):
-        paths = write_report(sub_all, f"{out}/subset", meta={**meta, "targets": checks})
-        emit({"bench": "models_report_subset", **{k: str(v) for k, v in paths.items()}})
+        paths = write_report(sub_all, Path(folder) / "subset", meta={**meta, "targets": checks})
+        emit({"bench": "models_report_subset", **final(paths)})
+
+
+# ---------------------------------------------------------------------- command line
+
+
+def configure_bench_models(parser: argparse.ArgumentParser):
+    """Add the options of ``locmap bench models``; return its handler."""
+    parser.description = (
+        "Every traversability model (compact CNN, the thesis CNNs through timm) and every "
+        "baseline fitted on one stratified 80/20 split and scored on its test part "
+        "(accuracy, balanced accuracy, AUC, time RMSE / MAE, FLOPs, parameters, strips/s), "
+        "one JSON object per line; the last lines check the targets and name the report. "
+        "Data: --dataset strips.h5 or --synthetic N synthetic strips. The defaults take "
+        "about 20 min on 2 cores."
+    )
+    parser.add_argument("--dataset", help="StripDataset HDF5 (default: synthetic strips)")
+    parser.add_argument("--synthetic", type=positive_int, help="number of synthetic strips (8000)")
+    parser.add_argument("--seed", type=seed, default=0, help="in [0, 2**32 - 1] (0)")
+    parser.add_argument("--epochs", type=positive_int, help="compact net epochs (15)")
+    parser.add_argument("--budget-s", type=positive_float, help="s per large model and task (45)")
+    parser.add_argument(
+        "--large-train", type=positive_int, help="training strips of a large model (1500)"
+    )
+    parser.add_argument(
+        "--large-test",
+        type=positive_int,
+        help="large models are scored on a stratified subset of this many test strips (400)",
+    )
+    parser.add_argument("--models", nargs="*", help="subset of models (default: all)")
+    parser.add_argument("--no-baselines", action="store_true")
+    parser.add_argument("--upd-max-iter", type=positive_int, help="UPD MLP epochs (60)")
+    parser.add_argument("--device", default="cpu")
+    parser.add_argument("--threads", type=positive_int, default=2, help="torch CPU threads (2)")
+    parser.add_argument(
+        "--out",
+        help="report folder (results/bench_models); replaced as a whole, only when the "
+        "whole benchmark succeeded",
+    )
+    parser.add_argument(
+        "--force", action="store_true", help="replace an --out folder that already holds files"
+    )
+    parser.add_argument("--quick", action="store_true", help="a small data set, the compact net")
+
+    def options(args):
+        keys = (
+            "quick", "dataset", "synthetic", "seed", "epochs", "budget_s", "large_train",
+            "large_test", "models", "upd_max_iter", "device", "threads", "out", "force",
+        )  # fmt: skip
+        return {k: getattr(args, k) for k in keys} | {"baselines": not args.no_baselines}
+
+    def run(args: argparse.Namespace) -> int:
+        from locmap.bench import json_line
+
+        # every option and --out are checked before any work; the rows are printed once
+        # the report folder is in place
+        for row in bench_models(**options(args)):
+            print(json_line(row), flush=True)
+        return 0
+
+    return run

@@ -48,5 +48,9 @@ def test_bench_slam_missing_log_exits_2(tmp_path, capsys):
 
 
 def test_bench_slam_bad_runs_exits_2(capsys):
-    assert main(["bench", "slam", "--runs", "0", "--what", "accuracy"]) == 2
+    try:
+        rc = main(["bench", "slam", "--runs", "0", "--what", "accuracy"])
+    except SystemExit as exc:  # argparse refuses the value (locmap.arguments.positive_int)
+        rc = exc.code
+    assert rc == 2
     assert "--runs" in capsys.readouterr().err
