@@ -78,7 +78,7 @@ def _cmd_localizers(args: argparse.Namespace) -> int:
 
 def _cmd_localize(args: argparse.Namespace) -> int:
     from locmap.config import parse_params
-    from locmap.localization import make_localizer, run_localizer
+    from locmap.localization import LOCALIZERS, make_localizer, run_localizer
     from locmap.metrics import ate
     from locmap.outputs import StagedOutputs, check_output_file
     from locmap.sensorlog import read_sensorlog
@@ -88,10 +88,14 @@ def _cmd_localize(args: argparse.Namespace) -> int:
     check_output_file(args.out, option="--out", inputs=inputs)
     if args.cov_out:
         check_output_file(args.cov_out, option="--cov-out", inputs={**inputs, "--out": args.out})
+    params = parse_params(args.param)
+    # the localizer and its parameters before any file is read (an unknown name, a bad value)
+    check = getattr(LOCALIZERS.get(args.localizer), "check_params", None)
+    if check is not None:
+        check(**params)
     log = read_sensorlog(args.log, frames=False)
     # read the reference before any work, so that a bad file fails fast and writes nothing
     reference = read_tum(args.reference) if args.reference else log.truth_trajectory()
-    params = parse_params(args.param)
     localizer = make_localizer(args.localizer, log=log, **params)
     traj, covs = run_localizer(log, localizer, seed=args.seed)
     result = ate(traj, reference, max_dt=args.max_dt)  # scoring may fail: before any write
