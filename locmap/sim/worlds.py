@@ -6,9 +6,15 @@ as it was, so its collections and studies reproduce.
 - **v0**: the first worlds. The rover's wheels are velocity motors (150 N*m, speed reached
   at once), so every drive starts with about a second of wheel spin on 1.62 m/s^2, and a
   zero command creeps at 0.008-0.014 m/s on 20-25 deg slopes; no wait after a drop.
-- **v1**: the same terrain with :data:`EFFORT_ROVER` (an effort-limited drive with a
-  speed ramp and a holding brake) and the thesis's 5 s wait after a drop before the
-  settle checks (``settle_wait_s``).
+- **v1**: :data:`EFFORT_ROVER` (an effort-limited drive with a speed ramp and a holding
+  brake), the thesis's 5 s wait after a drop before the settle checks (``settle_wait_s``),
+  physics at :data:`V1_PHYSICS_HZ`, and on the lunar worlds :data:`V1_LUNAR_ROCKS`:
+  boulders with flat faces, and a size-frequency law with 5x the rocks above the wheel
+  radius. Measured on a 295-trial sample of lunar-v1 (``python -m
+  traversability.data.calibrate lunar-v1 --cells 40 --repeats 1``): 8.5 % of the driven
+  trials fail (thesis 9.1 %), 21 of 25 blocked (timeout), and 98.0 % of the outcomes repeat
+  from starts moved by 2.5 cm and 0.3 deg (lunar-v0's sample: 2.9 %, 4 of 4 lateral drift,
+  93.5 %). docs/experiments.md has the whole calibration.
 """
 
 from __future__ import annotations
@@ -25,7 +31,7 @@ from locmap.sim.registry import (
 )
 from locmap.sim.rover import RoverParams
 
-__all__ = ["EFFORT_ROVER", "THESIS_SETTLE_WAIT_S"]
+__all__ = ["EFFORT_ROVER", "THESIS_SETTLE_WAIT_S", "V1_LUNAR_ROCKS", "V1_PHYSICS_HZ"]
 
 #: The v1 rover: the scout's geometry and masses with an effort-limited drive. Each value
 #: is set against a cue of the thesis (measured with ``tests/sim/test_drive_physics.py``):
@@ -34,24 +40,45 @@ EFFORT_ROVER = RoverParams(
     # Stall torque per wheel: 22 N*m is 80 N at the 0.275 m rim, below the ~105 N that a
     # wheel's share of 260 kg at 1.62 m/s^2 holds with friction 1.0, so a loaded wheel
     # cannot spin at the launch (the v0 150 N*m was 545 N: a second of full spin); it still
-    # climbs 25 deg (12 N*m a wheel) at about half speed.
+    # climbs 25 deg (12 N*m a wheel) at about half speed. (Times below at the v1 120 Hz.)
     max_wheel_torque_nm=22.0,
     # The DC motor's torque falls to 0 at 7 rad/s (1.9 m/s at the rim): 22 % of the stall
     # torque is left at the 1.5 m/s cruise, so the speed drops on slopes and over rocks and
-    # the traversal time depends on the terrain (4.6 s flat, 5.3 s at 10 deg, 7.2 s at 20
-    # deg, 9.2 s at 25 deg uphill, against 3.55-4.16 s for v0; thesis: 3-10 s).
+    # the traversal time depends on the terrain (4.3 s flat, 5.0 s at 10 deg, 6.5 s at 20
+    # deg, 8.1 s at 25 deg uphill, against 3.55-4.13 s for v0; thesis: 3-10 s).
     motor_no_load_speed_rad_s=7.0,
     # Commanded-speed ramp 0.75 m/s^2, below the 1.2 m/s^2 the stall torque gives on flat
-    # ground, so the wheel targets do not run ahead of the body (launch slip 0.17 m/s at
-    # most, against 1.45 m/s for v0).
+    # ground, so the wheel targets do not run ahead of the body (launch slip 0.08 m/s at
+    # most, against 1.43 m/s for v0).
     speed_ramp_m_s2=0.75,
     # Holding brake at a zero command: 100 N*m a wheel, 8x the 12 N*m that holds the rover
-    # on 25 deg (it rests there at < 1e-3 m/s; the v0 zero-speed motor creeps at 0.015).
+    # on 25 deg (it rests there at < 1e-4 m/s; the v0 zero-speed motor creeps at 0.008-0.015).
     brake_torque_nm=100.0,
 )
 
 #: The thesis's wait after the drop before the settle checks (section 5.4).
 THESIS_SETTLE_WAIT_S = 5.0
+
+#: Physics rate of the v1 worlds. Rock contacts at 60 Hz decide too many outcomes by chance:
+#: on the lunar-v1 sample, 96.3 % of the outcomes repeat from a start moved by 2.5 cm and
+#: 0.3 deg at 60 Hz, 98.0 % at 120 Hz (the flips left are grazing contacts with a boulder's
+#: corner: stuck or past). Twice the steps per trial.
+V1_PHYSICS_HZ = 120.0
+
+#: The rocks of the lunar v1 worlds. Boulders (flat tops, steep faces: a wheel cannot climb
+#: a face taller than its radius, the chassis cannot pass one taller than its 0.45 m
+#: clearance) and a flatter size-frequency law, ``N(>d) = 0.003 d^-1.7`` per m^2 up to 2 m:
+#: about as many rocks as v0 in all (8.9k on lunar-v1 against 9.3k; the small ones cost the
+#: truth map its time), 5x as many above the wheel radius (d > 0.46 m: 189 against 36) and
+#: 8x above the clearance (d > 0.75 m: 73 against 9). Chosen on a sample of the plan so that
+#: 8-15 % of the driven trials fail (0.003: 8.5 %; 0.004: 12.3 %, 0.005: 15.1 % at 60 Hz,
+#: with more lateral drift and less repeatable outcomes).
+V1_LUNAR_ROCKS = {
+    "rocks.shape": "boulder",
+    "rocks.density_coefficient": 0.003,
+    "rocks.exponent": 1.7,
+    "rocks.max_diameter_m": 2.0,
+}
 
 
 def _v1(v0_id: str, description: str, **overrides) -> WorldSpec:
@@ -63,6 +90,7 @@ def _v1(v0_id: str, description: str, **overrides) -> WorldSpec:
         description=description,
         rover=EFFORT_ROVER,
         settle_wait_s=THESIS_SETTLE_WAIT_S,
+        physics_hz=V1_PHYSICS_HZ,
         **overrides,
     )
 
@@ -140,10 +168,9 @@ register_world(
     )
 )
 
-for _v0, _text in (
-    ("lunar-v0", "thesis lunar world, v1 physics: effort-limited drive, brake, 5 s settle wait"),
-    ("mars-v0", "thesis martian world, v1 physics: effort-limited drive, brake, 5 s settle wait"),
-    ("lunar-small-v0", "demo world, v1 physics: effort-limited drive, brake, 5 s settle wait"),
-    ("tiny-v0", "test world, v1 physics: effort-limited drive, brake, 5 s settle wait"),
-):
-    register_world(_v1(_v0, _text))
+_V1_TEXT = "v1: effort-limited drive, brake, 5 s settle wait, 120 Hz"
+register_world(_v1("lunar-v0", f"thesis lunar world, {_V1_TEXT}, boulders", **V1_LUNAR_ROCKS))
+register_world(_v1("mars-v0", f"thesis martian world, {_V1_TEXT}"))
+register_world(_v1("lunar-small-v0", f"demo world, {_V1_TEXT}, boulders", **V1_LUNAR_ROCKS))
+# the test world keeps its small rocks (12 m across), as boulders
+register_world(_v1("tiny-v0", f"test world, {_V1_TEXT}", **{"rocks.shape": "boulder"}))

@@ -13,15 +13,25 @@ import pytest
 
 from locmap.sim.rover import RoverParams
 from locmap.sim.world import World
-from locmap.sim.worlds import EFFORT_ROVER
+from locmap.sim.worlds import EFFORT_ROVER, V1_PHYSICS_HZ
 from traversability.data.trials import TrialParams, _drive
 
 V0_ROVER = RoverParams()
 
 
 def _plane(rover: RoverParams, slope_deg: float = 0.0) -> World:
-    """Flat ground (a 12 m x 6 m local world) with gravity tilted: uphill along +x."""
-    w = World("flat-v0", region=(-6, 6, -3, 3), collision_resolution_m=0.1, rover=rover)
+    """Flat ground (a 12 m x 6 m local world) with gravity tilted: uphill along +x.
+
+    At the physics rate of the rover's world version (v0 60 Hz, v1 120 Hz).
+    """
+    hz = V1_PHYSICS_HZ if rover.drive_model == "effort" else 60.0
+    w = World(
+        "flat-v0",
+        region=(-6, 6, -3, 3),
+        collision_resolution_m=0.1,
+        rover=rover,
+        physics_hz=hz,
+    )
     g, th = w.spec.gravity_m_s2, math.radians(slope_deg)
     w._p.setGravity(-g * math.sin(th), 0.0, -g * math.cos(th), physicsClientId=w.client)
     return w
@@ -74,7 +84,7 @@ def test_the_brake_holds_the_rover_on_25_degrees():
 def test_the_launch_does_not_spin_the_wheels_on_flat_ground():
     slip_v1, _ = _launch(EFFORT_ROVER)
     slip_v0, _ = _launch(V0_ROVER)
-    assert slip_v1 < 0.25, slip_v1  # stated bound: a sixth of the 1.5 m/s command
+    assert slip_v1 < 0.15, slip_v1  # stated bound: a tenth of the 1.5 m/s command
     assert slip_v0 > 1.0, slip_v0  # v0: a second of nearly full spin
 
 
@@ -88,7 +98,7 @@ def test_the_traversal_time_grows_with_the_uphill_slope():
 
 def _drive_at_rock(height_m: float) -> str:
     """Fail type of a trial drive with a 1 m wide rock of ``height_m`` between the wheels."""
-    with World("flat-v0", region=(-6, 6, -3, 3), rover=EFFORT_ROVER) as w:
+    with World("flat-v0", region=(-6, 6, -3, 3), rover=EFFORT_ROVER, physics_hz=V1_PHYSICS_HZ) as w:
         pb, c = w._p, w.client
         half = [0.4, 0.5, 0.5 * height_m]  # 0.8 m long, 1 m wide: fits between the tyres
         shape = pb.createCollisionShape(pb.GEOM_BOX, halfExtents=half, physicsClientId=c)
