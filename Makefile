@@ -45,6 +45,7 @@ bench: $(STAMP)
 docs-tables: $(STAMP)
 	$(VENV)/bin/locmap demo
 	$(PY) -m locmap.study.publish --results results/study-demo README.md docs/experiments.md
+	cp results/study-demo/map_error_vs_ate.png docs/img/demo_map_error_vs_ate.png
 
 clean:
 	rm -rf $(VENV) results .pytest_cache
