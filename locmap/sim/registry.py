@@ -341,6 +341,10 @@ class WorldSpec:
     settle_wait_s : float
         The trial procedure's wait after a drop before the settle checks begin (thesis:
         5 s; 0 in the v0 worlds, whose labels were collected without it).
+    blocked_after_s : float or None
+        The trial procedure's early verdict: a drive that has advanced less than 5 cm in this
+        many seconds ends as ``timeout`` (blocked) at once instead of at the time limit.
+        None (the v0 worlds): only the time limit.
     """
 
     id: str
@@ -366,6 +370,7 @@ class WorldSpec:
     radio: RadioSpec = field(default_factory=RadioSpec)
     rover: RoverParams = field(default_factory=RoverParams)
     settle_wait_s: float = 0.0
+    blocked_after_s: float | None = None
 
     def __post_init__(self) -> None:
         if not isinstance(self.id, str) or not self.id:
@@ -392,6 +397,8 @@ class WorldSpec:
             physics_hz=self.physics_hz,
         )
         _non_negative("world", wall_height_m=self.wall_height_m, settle_wait_s=self.settle_wait_s)
+        if self.blocked_after_s is not None:
+            _positive("world", blocked_after_s=self.blocked_after_s)
         lo, hi = self.z_range_m
         if not (isinstance(lo, (int, float)) and isinstance(hi, (int, float)) and lo <= hi):
             raise ConfigError(

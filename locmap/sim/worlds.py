@@ -8,13 +8,14 @@ as it was, so its collections and studies reproduce.
   zero command creeps at 0.008-0.014 m/s on 20-25 deg slopes; no wait after a drop.
 - **v1**: :data:`EFFORT_ROVER` (an effort-limited drive with a speed ramp and a holding
   brake), the thesis's 5 s wait after a drop before the settle checks (``settle_wait_s``),
-  physics at :data:`V1_PHYSICS_HZ`, and on the lunar worlds :data:`V1_LUNAR_ROCKS`:
-  boulders with flat faces, and a size-frequency law with 5x the rocks above the wheel
-  radius. Measured on a 295-trial sample of lunar-v1 (``python -m
-  traversability.data.calibrate lunar-v1 --cells 40 --repeats 1``): 8.5 % of the driven
-  trials fail (thesis 9.1 %), 21 of 25 blocked (timeout), and 98.0 % of the outcomes repeat
-  from starts moved by 2.5 cm and 0.3 deg (lunar-v0's sample: 2.9 %, 4 of 4 lateral drift,
-  93.5 %). docs/experiments.md has the whole calibration.
+  a blocked drive ended early (:data:`V1_BLOCKED_AFTER_S`), physics at
+  :data:`V1_PHYSICS_HZ`, and on the lunar worlds :data:`V1_LUNAR_ROCKS`: boulders with flat
+  faces, and a size-frequency law with 5x the rocks above the wheel radius. Measured on a
+  295-trial sample of lunar-v1 (``python -m traversability.data.calibrate lunar-v1 --cells
+  40 --repeats 1``): 8.5 % of the driven trials fail (thesis 9.1 %), 21 of 25 blocked
+  (timeout), and 98.0 % of the outcomes repeat from starts moved by 2.5 cm and 0.3 deg
+  (lunar-v0's sample: 2.9 %, 4 of 4 lateral drift, 93.5 %). docs/experiments.md has the
+  whole calibration.
 """
 
 from __future__ import annotations
@@ -31,7 +32,13 @@ from locmap.sim.registry import (
 )
 from locmap.sim.rover import RoverParams
 
-__all__ = ["EFFORT_ROVER", "THESIS_SETTLE_WAIT_S", "V1_LUNAR_ROCKS", "V1_PHYSICS_HZ"]
+__all__ = [
+    "EFFORT_ROVER",
+    "THESIS_SETTLE_WAIT_S",
+    "V1_BLOCKED_AFTER_S",
+    "V1_LUNAR_ROCKS",
+    "V1_PHYSICS_HZ",
+]
 
 #: The v1 rover: the scout's geometry and masses with an effort-limited drive. Each value
 #: is set against a cue of the thesis (measured with ``tests/sim/test_drive_physics.py``):
@@ -58,6 +65,11 @@ EFFORT_ROVER = RoverParams(
 
 #: The thesis's wait after the drop before the settle checks (section 5.4).
 THESIS_SETTLE_WAIT_S = 5.0
+
+#: A v1 drive that advanced less than 5 cm in this long ends as blocked (``timeout``) at once
+#: rather than at the 15 s limit: on the lunar-v1 sample every label stays the same and the
+#: sample runs 8 % faster (253.9 s against 275.7 s, same machine, back to back).
+V1_BLOCKED_AFTER_S = 3.0
 
 #: Physics rate of the v1 worlds. Rock contacts at 60 Hz decide too many outcomes by chance:
 #: on the lunar-v1 sample, 96.3 % of the outcomes repeat from a start moved by 2.5 cm and
@@ -90,6 +102,7 @@ def _v1(v0_id: str, description: str, **overrides) -> WorldSpec:
         description=description,
         rover=EFFORT_ROVER,
         settle_wait_s=THESIS_SETTLE_WAIT_S,
+        blocked_after_s=V1_BLOCKED_AFTER_S,
         physics_hz=V1_PHYSICS_HZ,
         **overrides,
     )

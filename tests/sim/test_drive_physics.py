@@ -96,8 +96,8 @@ def test_the_traversal_time_grows_with_the_uphill_slope():
     assert v0[1] < 1.2 * v0[0], v0  # the v0 rover hardly feels the slope
 
 
-def _drive_at_rock(height_m: float) -> str:
-    """Fail type of a trial drive with a 1 m wide rock of ``height_m`` between the wheels."""
+def _drive_at_rock(height_m: float, **params) -> tuple[str, float]:
+    """(fail type, time) of a drive with a 1 m wide rock of ``height_m`` between the wheels."""
     with World("flat-v0", region=(-6, 6, -3, 3), rover=EFFORT_ROVER, physics_hz=V1_PHYSICS_HZ) as w:
         pb, c = w._p, w.client
         half = [0.4, 0.5, 0.5 * height_m]  # 0.8 m long, 1 m wide: fits between the tyres
@@ -105,11 +105,28 @@ def _drive_at_rock(height_m: float) -> str:
         pb.createMultiBody(0, shape, basePosition=[0.0, 0.0, half[2]], physicsClientId=c)
         w.teleport(-2.5, 0.0, 0.0)
         w.settle(2.0)
-        fail, *_ = _drive(w, TrialParams(time_limit_s=10.0))
-        return fail
+        fail, t, *_ = _drive(w, TrialParams(**{"time_limit_s": 10.0, **params}))
+        return fail, t
 
 
 @pytest.mark.parametrize(("height_m", "expected"), [(0.3, "none"), (0.7, "timeout")])
 def test_a_rock_taller_than_the_clearance_blocks_the_chassis(height_m, expected):
     # the wheels pass beside the rock; the chassis bottom is 0.45 m above the ground
-    assert _drive_at_rock(height_m) == expected
+    fail, t = _drive_at_rock(height_m, blocked_after_s=math.inf)
+    assert fail == expected
+    assert t == pytest.approx(10.0) if expected == "timeout" else t < 10.0
+
+
+def test_a_blocked_drive_ends_early_with_the_same_verdict():
+    fail, t = _drive_at_rock(0.7, blocked_after_s=3.0)
+    # 2.5 m to the rock at most 1.5 m/s, then 3 s without progress
+    assert fail == "timeout" and 4.0 < t < 8.0, t
+    assert _drive_at_rock(0.3, blocked_after_s=3.0)[0] == "none"
+
+
+@pytest.mark.parametrize("value", [0.0, -1.0, "3"])
+def test_a_bad_blocked_time_is_refused(value):
+    from locmap.errors import ConfigError
+
+    with pytest.raises(ConfigError, match="blocked_after_s"):
+        TrialParams(blocked_after_s=value)

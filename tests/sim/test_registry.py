@@ -33,7 +33,8 @@ def test_worlds_live_in_a_versioned_registry():
     assert (v0.rover.drive_model, v1.rover.drive_model) == ("velocity", "effort")
     assert v1.craters == v0.craters and v1.fractal == v0.fractal and v1.seed == v0.seed
     assert (v0.rocks.shape, v1.rocks.shape) == ("sphere", "boulder")
-    assert (v1.settle_wait_s, v1.physics_hz) == (5.0, 120.0)
+    assert (v1.settle_wait_s, v1.physics_hz, v1.blocked_after_s) == (5.0, 120.0, 3.0)
+    assert v0.blocked_after_s is None
     assert world_spec("lunar-v0") is WORLDS.get("lunar-v0")
     unversioned = dataclasses.replace(world_spec("tiny-v0"), id="tiny")
     with pytest.raises(ConfigError, match="not versioned"):

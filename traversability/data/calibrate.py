@@ -25,7 +25,7 @@ from locmap.arguments import nonnegative_int, positive_int, seed
 __all__ = ["calibrate_world"]
 
 
-def _run(world, specs, workers: int) -> list[tuple[str, float]]:
+def _run(world, specs, workers: int, params=None) -> list[tuple[str, float]]:
     from locmap.parallel import map_tasks
 
     # a cell's headings together in one chunk: the runner reuses the cell's local world
@@ -35,7 +35,7 @@ def _run(world, specs, workers: int) -> list[tuple[str, float]]:
     groups = list(cells.values())
     chunks = [[s for g in groups[i::workers] for s in g] for i in range(workers)]
     chunks = [c for c in chunks if c]
-    results = map_tasks(_chunk, [(world, c) for c in chunks], workers=workers)
+    results = map_tasks(_chunk, [(world, params, c) for c in chunks], workers=workers)
     by_id = {tid: (fail, t) for part in results for tid, fail, t in part}
     return [by_id[s.trial_id] for s in specs]
 
@@ -43,8 +43,8 @@ def _run(world, specs, workers: int) -> list[tuple[str, float]]:
 def _chunk(item) -> list[tuple[int, str, float]]:
     from traversability.data.trials import TrialRunner
 
-    world, specs = item
-    runner = TrialRunner(world)
+    world, params, specs = item
+    runner = TrialRunner(world, params)
     try:
         return [(r.trial_id, r.fail_type, float(r.time_s)) for r in map(runner, specs)]
     finally:
@@ -52,7 +52,13 @@ def _chunk(item) -> list[tuple[int, str, float]]:
 
 
 def calibrate_world(
-    world, *, cells: int = 40, seed: int = 0, repeats: int = 1, workers: int = 1
+    world,
+    *,
+    cells: int = 40,
+    seed: int = 0,
+    repeats: int = 1,
+    workers: int = 1,
+    params=None,
 ) -> dict:
     """The label statistics of a random sample of a world's plan (see the module docstring).
 
@@ -68,6 +74,8 @@ def calibrate_world(
         Jittered re-runs (0: none; then no agreement is reported).
     workers : int
         Processes.
+    params : TrialParams, optional
+        The trial procedure (default: the world's).
 
     Returns
     -------
@@ -89,10 +97,10 @@ def calibrate_world(
     pick = {all_cells[i] for i in rng.choice(len(all_cells), cells, replace=False)}
     sample = [s for s in specs if s.cell in pick]
     t0 = time.perf_counter()
-    runs = [_run(world, sample, workers)]
+    runs = [_run(world, sample, workers, params)]
     for k in range(repeats):
         moved = jitter_specs(sample, xy_m=0.025, yaw_deg=0.3, seed=100 + k)
-        runs.append(_run(world, moved, workers))
+        runs.append(_run(world, moved, workers, params))
     fails = [f for f, _ in runs[0]]
     driven = np.array([f != "settle_failed" for f in fails])
     times = np.array([t for f, t in runs[0] if f == "none"])
@@ -133,14 +141,22 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--seed", type=seed, default=0, help="draws the cells (0)")
     parser.add_argument("--repeats", type=nonnegative_int, default=1, help="jittered re-runs")
     parser.add_argument("--workers", type=positive_int, default=1, help="processes (1)")
+    parser.add_argument(
+        "--param", action="append", metavar="KEY=VALUE", help="a TrialParams field (repeatable)"
+    )
     args = parser.parse_args(argv)
     try:
+        from locmap.config import from_dict, parse_params
+        from traversability.data.trials import TrialParams
+
+        params = from_dict(TrialParams, parse_params(args.param), source="--param")
         stats = calibrate_world(
             args.world,
             cells=args.cells,
             seed=args.seed,
             repeats=args.repeats,
             workers=args.workers,
+            params=params,
         )
     except LocmapError as exc:
         print(f"{parser.prog}: error: {exc}", file=sys.stderr)

@@ -24,7 +24,8 @@ A trial, for one :class:`~traversability.data.plan.TrialSpec`:
    45 deg), heading deviation of 90 deg or more from the start heading, a wheel centre leaving
    the strip of the settled start pose (left or right edge at 2 m to either side: "left" /
    "right"; the back edge 2.143 m behind the start centre: "back"), arrival (the base has
-   advanced 4.614 m along the start heading), or the time limit ("timeout").
+   advanced 4.614 m along the start heading), or the time limit ("timeout"; in the v1 worlds
+   also a drive that advanced less than 5 cm in the last 3 s: blocked, ended at once).
 
 The time cost of a success is the driving time at arrival, interpolated linearly between
 the two physics steps around it (so it does not move in 1/60 s steps).
@@ -54,10 +55,14 @@ from traversability.data.geometry import BACK_EDGE_M, DRIVE_DISTANCE_M, FRONT_ED
 from traversability.data.plan import TrialSpec
 from traversability.data.trialset import TrialResult
 
-__all__ = ["DROP_HEIGHTS_M", "TrialParams", "TrialRunner", "run_trial"]
+__all__ = ["BLOCKED_PROGRESS_M", "DROP_HEIGHTS_M", "TrialParams", "TrialRunner", "run_trial"]
 
 #: Thesis drop-height ladder in metres (here above the local terrain maximum).
 DROP_HEIGHTS_M = (6.5, 4.0, 3.0, 2.0, 1.0, 0.0, -1.0)
+
+#: Progress along the start heading below which a drive counts as blocked (see
+#: ``TrialParams.blocked_after_s``).
+BLOCKED_PROGRESS_M = 0.05
 
 
 @dataclass(frozen=True)
@@ -90,6 +95,10 @@ class TrialParams:
     settle_wait_s : float or None
         Wait after each drop before the settle checks begin; None = the world's
         ``settle_wait_s`` (lunar-v1 / mars-v1: the thesis's 5 s; v0 worlds: 0).
+    blocked_after_s : float or None
+        A drive that advanced less than :data:`BLOCKED_PROGRESS_M` along its heading in the
+        last ``blocked_after_s`` seconds ends as ``timeout`` at once; None = the world's
+        ``blocked_after_s`` (None in the v0 worlds: only the time limit), ``inf`` = never.
     abandon_at_rest_s : float
         A drop height is given up early when the rover has been at rest (velocity criteria
         met) for this long with its pose out of bounds (tilt, offset or heading): a rover at
@@ -116,6 +125,7 @@ class TrialParams:
     collision_resolution_m: float = 0.05
     abandon_at_rest_s: float = 1.0
     settle_wait_s: float | None = None
+    blocked_after_s: float | None = None
 
     def __post_init__(self) -> None:
         hs = tuple(float(h) for h in self.drop_heights_m)
@@ -132,6 +142,10 @@ class TrialParams:
                     isinstance(value, (int, float)) and math.isfinite(value) and value >= 0
                 ):
                     raise ConfigError(f"trial.settle_wait_s: must be a number >= 0, got {value!r}")
+                continue
+            if name == "blocked_after_s":
+                if value is not None and not (isinstance(value, (int, float)) and value > 0):
+                    raise ConfigError(f"trial.blocked_after_s: must be a number > 0, got {value!r}")
                 continue
             if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
                 raise ConfigError(f"trial.{name}: must be a finite number > 0, got {value!r}")
@@ -247,6 +261,9 @@ def _drive(w, params: TrialParams):
     rover.drive(params.speed_m_s, 0.0)
     prev_s = 0.0
     fail, t_end = "timeout", n_max * dt
+    blocked_s = w.spec.blocked_after_s if params.blocked_after_s is None else params.blocked_after_s
+    window = round(blocked_s / dt) if blocked_s is not None and math.isfinite(blocked_s) else 0
+    progress = np.zeros(window + 1) if window else None  # ring of the advance s, per step
     yaw = yaw0
     for n in range(1, n_max + 1):
         rover.update(dt)  # the effort drive's ramp and torque line (a no-op for velocity motors)
@@ -285,6 +302,11 @@ def _drive(w, params: TrialParams):
             frac = (params.distance_m - prev_s) / (s - prev_s) if s > prev_s else 1.0
             fail, t_end = "none", t - dt + frac * dt
             break
+        if progress is not None:
+            progress[n % (window + 1)] = s
+            if n >= window and s - progress[(n - window) % (window + 1)] < BLOCKED_PROGRESS_M:
+                fail, t_end = "timeout", t  # blocked: no progress for blocked_after_s
+                break
         prev_s = s
     rover.drive(0.0, 0.0)
     if odo[-1][0] != n * dt:
