@@ -113,6 +113,24 @@ def check_probability(name: str, value) -> float:
     return v
 
 
+def check_common_params(p: dict) -> None:
+    """The parameters every SLAM filter here shares (bound by ``bind_params``).
+
+    ``noise``, ``association``, ``gate``, ``new_threshold``, ``jcbb_prob`` and
+    ``z_std_per_m``; a ConfigError names the bad one.
+    """
+    from locmap.localizers import check_noise, check_number
+
+    check_noise(p["noise"])
+    check_association(
+        p["association"],
+        check_number("gate", p["gate"]),
+        check_number("new_threshold", p["new_threshold"]),
+    )
+    check_probability("jcbb_prob", check_number("jcbb_prob", p["jcbb_prob"]))
+    check_number("z_std_per_m", p["z_std_per_m"], low=0.0)
+
+
 def mahalanobis_sq(nu, S) -> np.ndarray:
     """Squared Mahalanobis distances ``nu^T S^-1 nu`` of 2-vectors, in closed form.
 

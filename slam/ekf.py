@@ -34,13 +34,14 @@ from scipy.linalg import blas
 from locmap.errors import ConfigError, InputError
 from locmap.geometry import wrap_angle
 from locmap.localization import LogStep, PoseEstimate, register
-from locmap.localizers import bind_params, check_noise, check_number
+from locmap.localizers import bind_params
 from locmap.sensorlog import SensorNoise, as_noise
 from slam.association import (
     DEFAULT_GATE,
     DEFAULT_NEW_THRESHOLD,
     NEW,
     check_association,
+    check_common_params,
     check_probability,
     distinct_new,
     gaussian_innovations,
@@ -137,14 +138,7 @@ class EKFSlam:
     def check_params(cls, **params) -> None:
         """Check the parameters without building anything (ConfigError naming the bad one)."""
         p = bind_params(cls, params)
-        check_noise(p["noise"])
-        check_association(
-            p["association"],
-            check_number("gate", p["gate"]),
-            check_number("new_threshold", p["new_threshold"]),
-        )
-        check_probability("jcbb_prob", check_number("jcbb_prob", p["jcbb_prob"]))
-        check_number("z_std_per_m", p["z_std_per_m"], low=0.0)
+        check_common_params(p)
 
     def __init__(
         self,

@@ -43,7 +43,7 @@ import numpy as np
 from locmap.errors import InputError
 from locmap.geometry import wrap_angle
 from locmap.localization import LogStep, PoseEstimate, register
-from locmap.localizers import bind_params, check_count, check_noise, check_number
+from locmap.localizers import bind_params, check_count, check_number
 from locmap.sensorlog import SensorNoise, as_noise
 from slam._particles import (
     effective_sample_size,
@@ -60,7 +60,7 @@ from slam.association import (
     DEFAULT_NEW_THRESHOLD,
     NEW,
     check_association,
-    check_probability,
+    check_common_params,
     jcbb,
     nearest_neighbor,
 )
@@ -107,14 +107,7 @@ class _FastSLAM:
         ``n_particles`` is an integer in [1, :data:`MAX_PARTICLES`].
         """
         p = bind_params(cls, params)
-        check_noise(p["noise"])
-        check_association(
-            p["association"],
-            check_number("gate", p["gate"]),
-            check_number("new_threshold", p["new_threshold"]),
-        )
-        check_probability("jcbb_prob", check_number("jcbb_prob", p["jcbb_prob"]))
-        check_number("z_std_per_m", p["z_std_per_m"], low=0.0)
+        check_common_params(p)
         check_count("n_particles", p["n_particles"], low=1, high=MAX_PARTICLES)
         check_number("resample_threshold", p["resample_threshold"], low=0.0, high=1.0)
 

@@ -40,7 +40,7 @@ import numpy as np
 
 from locmap.errors import ConfigError, InputError
 from locmap.localization import LogStep, PoseEstimate, register
-from locmap.localizers import bind_params, check_count, check_flag, check_noise, check_number
+from locmap.localizers import bind_params, check_count, check_flag, check_number
 from locmap.sensorlog import SensorNoise, as_noise
 from locmap.trajectory import Trajectory
 from slam.association import (
@@ -49,6 +49,7 @@ from slam.association import (
     DISCARD,
     NEW,
     check_association,
+    check_common_params,
     check_probability,
     distinct_new,
     gaussian_innovations,
@@ -146,14 +147,7 @@ class ISAM2Slam(Pose3Steps):
     def check_params(cls, **params) -> None:
         """Check the parameters without building anything (ConfigError naming the bad one)."""
         p = bind_params(cls, params)
-        check_noise(p["noise"])
-        check_association(
-            p["association"],
-            check_number("gate", p["gate"]),
-            check_number("new_threshold", p["new_threshold"]),
-        )
-        check_probability("jcbb_prob", check_number("jcbb_prob", p["jcbb_prob"]))
-        check_number("z_std_per_m", p["z_std_per_m"], low=0.0)
+        check_common_params(p)
         check_number("candidate_radius_m", p["candidate_radius_m"], low=0.0, low_open=True)
         check_number("relinearize_threshold", p["relinearize_threshold"], low=0.0, low_open=True)
         check_count("relinearize_skip", p["relinearize_skip"], low=1)
