@@ -22,6 +22,8 @@ from locmap.sensorlog import write_sensorlog
 from locmap.trajectory import write_tum
 from mapping.build import MAX_MAP_CELLS, MapConfig, check_map_size
 
+from .._cli import no_temporaries, one_line, run_cli
+
 GOOD = b"an earlier, good output\n"
 
 
@@ -46,27 +48,6 @@ def files(tmp_path_factory, framed_log, terrain):
         "tum": tum,
         "n": len(traj),
     }
-
-
-def _run(argv, capsys) -> tuple[int, str]:
-    capsys.readouterr()
-    try:
-        rc = main([str(a) for a in argv])
-    except SystemExit as exc:  # argparse
-        rc = exc.code
-    return rc, capsys.readouterr().err
-
-
-def _one_line(err: str, *words: str) -> str:
-    lines = err.strip().splitlines()
-    assert len(lines) == 1, err
-    for w in words:
-        assert w in lines[0], lines[0]
-    return lines[0]
-
-
-def _no_temporaries(folder: Path) -> None:
-    assert not [p for p in folder.rglob(".*") if p.is_file()], "a temporary was left behind"
 
 
 def _good(path: Path) -> Path:
@@ -190,11 +171,11 @@ def test_check_map_size_names_the_cell_count():
 )
 def test_map_bad_numbers_are_one_line_and_keep_the_old_map(files, capsys, args, words):
     out = _good(files["dir"] / "keep.npz")
-    rc, err = _run(
+    rc, err = run_cli(
         ["map", "--log", files["log"], "--localizer", "ground-truth", "--out", out, *args], capsys
     )
     assert rc == 2
-    _one_line(err, *words)
+    one_line(err, *words)
     assert out.read_bytes() == GOOD
 
 
@@ -222,18 +203,18 @@ def _covs(files, edit) -> Path:
 def test_map_refuses_garbage_covariances(files, capsys, edit, words):
     cov = _covs(files, edit)
     out = _good(files["dir"] / "keep.npz")
-    rc, err = _run(
+    rc, err = run_cli(
         ["map", "--log", files["log"], "--traj", files["tum"], "--cov", cov, "--out", out], capsys
     )
     assert rc == 2
-    _one_line(err, "covs.npy", *words)
+    one_line(err, "covs.npy", *words)
     assert out.read_bytes() == GOOD
 
 
 def test_map_takes_good_covariances(files, capsys):
     cov = _covs(files, lambda c: None)
     out = files["dir"] / "cov.npz"
-    rc, err = _run(
+    rc, err = run_cli(
         ["map", "--log", files["log"], "--traj", files["tum"], "--cov", cov, "--out", out], capsys
     )
     assert rc == 0, err
@@ -252,12 +233,12 @@ def test_map_refuses_a_truth_it_cannot_score_against(files, capsys, truth, words
     argv += ["--truth", files[truth]]
     if truth == "far_truth":  # bounds where the frames are: the map is built, then scored
         argv += ["--bounds", "-6", "8", "-12", "2"]
-    rc, err = _run(argv, capsys)
+    rc, err = run_cli(argv, capsys)
     assert rc == 2
-    line = _one_line(err, *words)
+    line = one_line(err, *words)
     assert "rmse nan" not in line.lower()
     assert out.read_bytes() == GOOD
-    _no_temporaries(files["dir"])
+    no_temporaries(files["dir"])
 
 
 def test_map_unwritable_png_leaves_the_old_map(files, tmp_path, capsys):
@@ -265,11 +246,11 @@ def test_map_unwritable_png_leaves_the_old_map(files, tmp_path, capsys):
     blocker = _good(tmp_path / "blocker")
     argv = ["map", "--log", files["log"], "--localizer", "ground-truth", "--out", out]
     for png in (blocker / "m.png", Path("/proc/locmap-test/m.png"), tmp_path, out):
-        rc, err = _run([*argv, "--png", png], capsys)
+        rc, err = run_cli([*argv, "--png", png], capsys)
         assert rc == 2
-        _one_line(err, "--png")
+        one_line(err, "--png")
         assert out.read_bytes() == GOOD and blocker.read_bytes() == GOOD
-    _no_temporaries(tmp_path)
+    no_temporaries(tmp_path)
 
 
 def test_map_failing_png_after_the_build_leaves_the_old_map(files, tmp_path, capsys, monkeypatch):
@@ -279,22 +260,22 @@ def test_map_failing_png_after_the_build_leaves_the_old_map(files, tmp_path, cap
     monkeypatch.setattr(HeightMap, "save_png", broken)
     out = _good(tmp_path / "good.npz")
     argv = ["map", "--log", files["log"], "--localizer", "ground-truth", "--out", out]
-    rc, err = _run([*argv, "--png", tmp_path / "m.png"], capsys)
+    rc, err = run_cli([*argv, "--png", tmp_path / "m.png"], capsys)
     assert rc == 2
-    _one_line(err, "png")
+    one_line(err, "png")
     assert out.read_bytes() == GOOD and not (tmp_path / "m.png").exists()
-    _no_temporaries(tmp_path)
+    no_temporaries(tmp_path)
 
 
 def test_map_truth_that_is_neither_a_file_nor_a_world(files, capsys):
     out = _good(files["dir"] / "keep.npz")
     argv = ["map", "--log", files["log"], "--localizer", "ground-truth", "--out", out]
-    rc, err = _run([*argv, "--truth", files["dir"] / "missing.npz"], capsys)
+    rc, err = run_cli([*argv, "--truth", files["dir"] / "missing.npz"], capsys)
     assert rc == 2
-    _one_line(err, "missing.npz")
-    rc, err = _run([*argv, "--truth", "no-such-world-v0"], capsys)
+    one_line(err, "missing.npz")
+    rc, err = run_cli([*argv, "--truth", "no-such-world-v0"], capsys)
     assert rc == 2
-    _one_line(err, "no-such-world-v0")
+    one_line(err, "no-such-world-v0")
     assert out.read_bytes() == GOOD
 
 
@@ -306,9 +287,9 @@ def test_map_truth_may_be_a_world_or_the_file_locmap_truth_wrote(tmp_path, capsy
         "--param", "sensors.camera.width=40", "--param", "sensors.camera.height=30",
         "--out", log,
     ]  # fmt: skip
-    assert _run(sim, capsys)[0] == 0
+    assert run_cli(sim, capsys)[0] == 0
     truth = tmp_path / "truth.npz"
-    assert _run(["truth", "--world", "tiny-v0", "--out", truth], capsys)[0] == 0
+    assert run_cli(["truth", "--world", "tiny-v0", "--out", truth], capsys)[0] == 0
     world = tmp_path / "tiny.toml"
     world.write_text('base = "tiny-v0"\n')
     outputs = []

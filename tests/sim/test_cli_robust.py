@@ -12,9 +12,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from locmap.cli import main
 from locmap.errors import ConfigError, InputError
 from locmap.heightmap import HeightMap
+
+from .._cli import no_temporaries, one_line, run_cli
 
 ROUTE = Path(__file__).resolve().parents[2] / "data" / "worlds" / "tiny-route.csv"
 GOOD = b"an earlier, good output\n"
@@ -24,27 +25,6 @@ TINY = [
     "--route", str(ROUTE), "--max-time", "3",
     "--param", "sensors.camera.width=40", "--param", "sensors.camera.height=30",
 ]  # fmt: skip
-
-
-def _run(argv, capsys) -> tuple[int, str]:
-    capsys.readouterr()
-    try:
-        rc = main([str(a) for a in argv])
-    except SystemExit as exc:  # argparse
-        rc = exc.code
-    return rc, capsys.readouterr().err
-
-
-def _one_line(err: str, *words: str) -> str:
-    lines = err.strip().splitlines()
-    assert len(lines) == 1, err
-    for w in words:
-        assert w in lines[0], lines[0]
-    return lines[0]
-
-
-def _no_temporaries(folder: Path) -> None:
-    assert not [p for p in folder.rglob(".*") if p.is_file()], "a temporary was left behind"
 
 
 # ---------------------------------------------------------------------------- simulate
@@ -66,17 +46,19 @@ def _no_temporaries(folder: Path) -> None:
 )
 def test_simulate_bad_numbers_are_one_line_before_any_work(tmp_path, capsys, args, words):
     out = tmp_path / "run.h5"
-    rc, err = _run(["simulate", "--world", "tiny-v0", "--out", out, *args], capsys)
+    rc, err = run_cli(["simulate", "--world", "tiny-v0", "--out", out, *args], capsys)
     assert rc == 2
-    _one_line(err, *words)
+    one_line(err, *words)
     assert not out.exists()
 
 
 def test_synthetic_simulate_refuses_a_negative_seed(tmp_path, capsys):
     out = tmp_path / "s.h5"
-    rc, err = _run(["simulate", "--world", "synthetic-loop", "--seed", "-7", "--out", out], capsys)
+    rc, err = run_cli(
+        ["simulate", "--world", "synthetic-loop", "--seed", "-7", "--out", out], capsys
+    )
     assert rc == 2 and not out.exists()
-    _one_line(err, "--seed")
+    one_line(err, "--seed")
 
 
 def test_explore_config_checks_workers():
@@ -91,8 +73,8 @@ def test_simulate_bytes_do_not_depend_on_workers(tmp_path, capsys):
     from locmap.sensorlog import read_sensorlog
 
     one, two = tmp_path / "w1.h5", tmp_path / "w2.h5"
-    assert _run([*TINY, "--workers", "1", "--out", one], capsys)[0] == 0
-    assert _run([*TINY, "--workers", "2", "--out", two], capsys)[0] == 0
+    assert run_cli([*TINY, "--workers", "1", "--out", one], capsys)[0] == 0
+    assert run_cli([*TINY, "--workers", "2", "--out", two], capsys)[0] == 0
     assert one.read_bytes() == two.read_bytes()
     log = read_sensorlog(one)
     assert log.frames is not None and len(log.frames) >= 2
@@ -104,11 +86,11 @@ def test_simulate_unwritable_preview_leaves_the_old_log(tmp_path, capsys):
     out.write_bytes(GOOD)
     blocker = tmp_path / "blocker"
     blocker.write_bytes(GOOD)
-    rc, err = _run([*TINY, "--out", out, "--preview", blocker / "p.png"], capsys)
+    rc, err = run_cli([*TINY, "--out", out, "--preview", blocker / "p.png"], capsys)
     assert rc == 2
-    _one_line(err, "--preview", "blocker")
+    one_line(err, "--preview", "blocker")
     assert out.read_bytes() == GOOD
-    _no_temporaries(tmp_path)
+    no_temporaries(tmp_path)
 
 
 def test_simulate_failing_preview_after_the_run_leaves_the_old_log(tmp_path, capsys, monkeypatch):
@@ -120,28 +102,28 @@ def test_simulate_failing_preview_after_the_run_leaves_the_old_log(tmp_path, cap
     monkeypatch.setattr(locmap.sim.preview, "plot_preview", broken)
     out = tmp_path / "run.h5"
     out.write_bytes(GOOD)
-    rc, err = _run([*TINY, "--out", out, "--preview", tmp_path / "p.png"], capsys)
+    rc, err = run_cli([*TINY, "--out", out, "--preview", tmp_path / "p.png"], capsys)
     assert rc == 2
-    _one_line(err, "preview")
+    one_line(err, "preview")
     assert out.read_bytes() == GOOD and not (tmp_path / "p.png").exists()
-    _no_temporaries(tmp_path)
+    no_temporaries(tmp_path)
 
 
 def test_simulate_preview_may_not_be_the_log(tmp_path, capsys):
     out = tmp_path / "run.h5"
     out.write_bytes(GOOD)
-    rc, err = _run([*TINY, "--out", out, "--preview", out], capsys)
+    rc, err = run_cli([*TINY, "--out", out, "--preview", out], capsys)
     assert rc == 2
-    _one_line(err, "--preview")
+    one_line(err, "--preview")
     assert out.read_bytes() == GOOD
 
 
 def test_simulate_refuses_its_route_as_output(tmp_path, capsys):
     route = tmp_path / "route.csv"
     route.write_bytes(ROUTE.read_bytes())
-    rc, err = _run(["simulate", "--world", "tiny-v0", "--route", route, "--out", route], capsys)
+    rc, err = run_cli(["simulate", "--world", "tiny-v0", "--route", route, "--out", route], capsys)
     assert rc == 2
-    _one_line(err, "--route")
+    one_line(err, "--route")
     assert route.read_bytes() == ROUTE.read_bytes()
 
 
@@ -158,7 +140,7 @@ def test_truth_writes_the_world_truth_map(tmp_path, capsys):
     from locmap.sim.terrain import get_terrain
 
     out = tmp_path / "truth.npz"
-    rc, err = _run(["truth", "--world", "tiny-v0", "--out", out], capsys)
+    rc, err = run_cli(["truth", "--world", "tiny-v0", "--out", out], capsys)
     assert rc == 0, err
     hm = HeightMap.load(out)
     ref = get_terrain("tiny-v0").truth()
@@ -169,7 +151,7 @@ def test_truth_writes_the_world_truth_map(tmp_path, capsys):
 def test_truth_of_a_world_file_at_a_resolution_with_png(tmp_path, capsys):
     world = _world_file(tmp_path)
     out, png = tmp_path / "t.npz", tmp_path / "t.png"
-    rc, err = _run(
+    rc, err = run_cli(
         ["truth", "--world", world, "--resolution", "0.1", "--out", out, "--png", png], capsys
     )
     assert rc == 0, err
@@ -185,8 +167,12 @@ def test_truth_of_a_world_file_at_a_resolution_with_png(tmp_path, capsys):
 
 def test_truth_is_deterministic(tmp_path, capsys):
     a, b = tmp_path / "a.npz", tmp_path / "b.npz"
-    assert _run(["truth", "--world", "tiny-v0", "--resolution", "0.2", "--out", a], capsys)[0] == 0
-    assert _run(["truth", "--world", "tiny-v0", "--resolution", "0.2", "--out", b], capsys)[0] == 0
+    assert (
+        run_cli(["truth", "--world", "tiny-v0", "--resolution", "0.2", "--out", a], capsys)[0] == 0
+    )
+    assert (
+        run_cli(["truth", "--world", "tiny-v0", "--resolution", "0.2", "--out", b], capsys)[0] == 0
+    )
     assert a.read_bytes() == b.read_bytes()
 
 
@@ -203,19 +189,19 @@ def test_truth_is_deterministic(tmp_path, capsys):
 def test_truth_errors_are_one_line_and_keep_the_old_file(tmp_path, capsys, args, words):
     out = tmp_path / "truth.npz"
     out.write_bytes(GOOD)
-    rc, err = _run(["truth", *args, "--out", out], capsys)
+    rc, err = run_cli(["truth", *args, "--out", out], capsys)
     assert rc == 2
-    _one_line(err, *words)
+    one_line(err, *words)
     assert out.read_bytes() == GOOD
-    _no_temporaries(tmp_path)
+    no_temporaries(tmp_path)
 
 
 def test_truth_refuses_its_world_file_as_output(tmp_path, capsys):
     world = _world_file(tmp_path)
     before = world.read_bytes()
-    rc, err = _run(["truth", "--world", world, "--out", world], capsys)
+    rc, err = run_cli(["truth", "--world", world, "--out", world], capsys)
     assert rc == 2
-    _one_line(err, "--world")
+    one_line(err, "--world")
     assert world.read_bytes() == before
 
 
@@ -239,10 +225,12 @@ def test_synthetic_simulate_checks_its_output_first(tmp_path, capsys, kind):
         "under-file": blocker / "s.h5" if blocker else None,
         "proc": Path("/proc/locmap-test/s.h5"),
     }[kind]
-    rc, err = _run(["simulate", "--world", "synthetic-loop", "--steps", "20", "--out", out], capsys)
+    rc, err = run_cli(
+        ["simulate", "--world", "synthetic-loop", "--steps", "20", "--out", out], capsys
+    )
     assert rc == 2
-    _one_line(err, "--out")
-    _no_temporaries(tmp_path)
+    one_line(err, "--out")
+    no_temporaries(tmp_path)
 
 
 def _good(path: Path) -> Path:
@@ -255,9 +243,9 @@ def test_truth_takes_the_world_seed_of_a_collection(tmp_path, capsys):
 
     out = tmp_path / "t.npz"
     argv = ["truth", "--world", "tiny-v0", "--seed", "7", "--resolution", "0.2", "--out", out]
-    assert _run(argv, capsys)[0] == 0
+    assert run_cli(argv, capsys)[0] == 0
     expected = world_truth_map("tiny-v0", seed=7, resolution=0.2)
     np.testing.assert_array_equal(HeightMap.load(out).z, expected.z)
-    rc, err = _run([*argv[:-1], tmp_path / "u.npz", "--seed", "-1"], capsys)
+    rc, err = run_cli([*argv[:-1], tmp_path / "u.npz", "--seed", "-1"], capsys)
     assert rc == 2
-    _one_line(err, "--seed")
+    one_line(err, "--seed")
