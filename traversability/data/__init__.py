@@ -29,6 +29,7 @@ _EXPORTS = {
     "plan_trials": "plan",
     "specs_to_arrays": "plan",
     "trial_seed": "plan",
+    "BLOCKED_PROGRESS_M": "trials",
     "DROP_HEIGHTS_M": "trials",
     "TrialParams": "trials",
     "TrialRunner": "trials",
