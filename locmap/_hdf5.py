@@ -159,73 +159,78 @@ def read_attr(obj, key: str, path: str | os.PathLike, default: Any = None) -> An
         ) from None
 
 
+def _scalar_attr(obj, key: str, path: str | os.PathLike) -> Any:
+    """Attribute ``key`` with a 0-d array unwrapped to its scalar; None when absent."""
+    value = read_attr(obj, key, path, None)
+    if isinstance(value, np.ndarray) and value.shape == ():
+        value = value[()]
+    return value
+
+
+def _typed_attr(obj, key, path, default, field, convert, expected: str) -> Any:
+    """``convert(value)`` of attribute ``key``, or a one-line error saying what was expected.
+
+    ``convert`` returns the value or None when it is not of the type.
+    """
+    value = _scalar_attr(obj, key, path)
+    if value is None:
+        return default
+    out = convert(value)
+    if out is None:
+        raise DatasetFormatError(
+            f"expected {expected}, got {short_repr(value)}",
+            path=path,
+            field=field or _attr_field(obj, key),
+        )
+    return out
+
+
+def _is_bool(v) -> bool:
+    return isinstance(v, (bool, np.bool_))
+
+
 def read_int_attr(
     obj, key: str, path: str | os.PathLike, default: Any = None, *, field: str | None = None
 ) -> Any:
     """Integer attribute ``key`` (``default`` when absent); anything else names the field."""
-    value = read_attr(obj, key, path, None)
-    if value is None:
-        return default
-    if isinstance(value, np.ndarray) and value.shape == ():
-        value = value[()]
-    if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, np.integer)):
-        raise DatasetFormatError(
-            f"expected an integer, got {short_repr(value)}",
-            path=path,
-            field=field or _attr_field(obj, key),
-        )
-    return int(value)
+
+    def convert(v):
+        return int(v) if isinstance(v, (int, np.integer)) and not _is_bool(v) else None
+
+    return _typed_attr(obj, key, path, default, field, convert, "an integer")
 
 
 def read_bool_attr(
     obj, key: str, path: str | os.PathLike, default: Any = None, *, field: str | None = None
 ) -> Any:
     """Boolean attribute ``key`` (``default`` when absent; 0 and 1 are accepted)."""
-    value = read_attr(obj, key, path, None)
-    if value is None:
-        return default
-    if isinstance(value, np.ndarray) and value.shape == ():
-        value = value[()]
-    if isinstance(value, (bool, np.bool_)) or (
-        isinstance(value, (int, np.integer)) and value in (0, 1)
-    ):
-        return bool(value)
-    raise DatasetFormatError(
-        f"expected true or false, got {short_repr(value)}",
-        path=path,
-        field=field or _attr_field(obj, key),
-    )
+
+    def convert(v):
+        ok = _is_bool(v) or (isinstance(v, (int, np.integer)) and v in (0, 1))
+        return bool(v) if ok else None
+
+    return _typed_attr(obj, key, path, default, field, convert, "true or false")
 
 
 def read_float_attr(
     obj, key: str, path: str | os.PathLike, default: Any = None, *, field: str | None = None
 ) -> Any:
     """Real-number attribute ``key`` (``default`` when absent)."""
-    value = read_attr(obj, key, path, None)
-    if value is None:
-        return default
-    if isinstance(value, np.ndarray) and value.shape == ():
-        value = value[()]
-    if isinstance(value, (bool, np.bool_)) or not isinstance(
-        value, (int, float, np.integer, np.floating)
-    ):
-        raise DatasetFormatError(
-            f"expected a number, got {short_repr(value)}",
-            path=path,
-            field=field or _attr_field(obj, key),
-        )
-    return float(value)
+
+    def convert(v):
+        real = isinstance(v, (int, float, np.integer, np.floating)) and not _is_bool(v)
+        return float(v) if real else None
+
+    return _typed_attr(obj, key, path, default, field, convert, "a number")
 
 
 def read_str_attr(
     obj, key: str, path: str | os.PathLike, default: Any = None, *, field: str | None = None
 ) -> Any:
     """Text attribute ``key`` (``default`` when absent); bytes must be UTF-8."""
-    value = read_attr(obj, key, path, None)
+    value = _scalar_attr(obj, key, path)
     if value is None:
         return default
-    if isinstance(value, np.ndarray) and value.shape == ():
-        value = value[()]
     if isinstance(value, (bytes, np.bytes_)):
         try:
             value = bytes(value).decode("utf-8")

@@ -57,101 +57,82 @@ def _number(text: str) -> float:
     return value
 
 
-def seed(text: str) -> int:
-    """An integer seed in [0, 2**32 - 1] (what numpy, scikit-learn and torch all accept)."""
-    value = _integer(text)
-    if not 0 <= value <= 2**32 - 1:
-        raise argparse.ArgumentTypeError(f"expected a seed in [0, 2**32 - 1], got {value}")
-    return value
+def _rule(base, ok, expected: str, name: str, doc: str):
+    """An argparse type: ``base(text)`` (an integer or a finite number) that ``ok`` accepts."""
+
+    def parse(text: str):
+        value = base(text)
+        if not ok(value):
+            raise argparse.ArgumentTypeError(f"expected {expected}, got {text}")
+        return value
+
+    parse.__name__, parse.__doc__ = name, doc
+    return parse
 
 
-def positive_int(text: str) -> int:
-    """An integer >= 1."""
-    value = _integer(text)
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"expected an integer >= 1, got {value}")
-    return value
+seed = _rule(
+    _integer,
+    lambda v: 0 <= v <= 2**32 - 1,
+    "a seed in [0, 2**32 - 1]",
+    "seed",
+    "An integer seed in [0, 2**32 - 1] (what numpy, scikit-learn and torch all accept).",
+)
+positive_int = _rule(
+    _integer, lambda v: v >= 1, "an integer >= 1", "positive_int", "An integer >= 1."
+)
+at_least_two = _rule(
+    _integer,
+    lambda v: v >= 2,
+    "an integer >= 2",
+    "at_least_two",
+    "An integer >= 2 (folds, a swarm, a sample that must split in two).",
+)
+nonnegative_int = _rule(
+    _integer, lambda v: v >= 0, "an integer >= 0", "nonnegative_int", "An integer >= 0."
+)
+finite_float = _rule(
+    _number, lambda v: True, "a finite number", "finite_float", "Any finite number (no nan or inf)."
+)
+positive_float = _rule(
+    _number, lambda v: v > 0, "a number > 0", "positive_float", "A finite number > 0."
+)
+nonnegative_float = _rule(
+    _number, lambda v: v >= 0, "a number >= 0", "nonnegative_float", "A finite number >= 0."
+)
+fraction = _rule(
+    _number, lambda v: 0 <= v <= 1, "a number in [0, 1]", "fraction", "A number in [0, 1]."
+)
+open_fraction = _rule(
+    _number,
+    lambda v: 0 < v < 1,
+    "a number in (0, 1)",
+    "open_fraction",
+    "A number strictly between 0 and 1 (a part that must leave some on either side).",
+)
 
 
 def bounded_int(low: int, high: int):
     """An argparse type: an integer in [low, high]."""
-
-    def parse(text: str) -> int:
-        value = _integer(text)
-        if not low <= value <= high:
-            raise argparse.ArgumentTypeError(f"expected an integer in [{low}, {high}], got {value}")
-        return value
-
-    parse.__name__ = "bounded integer"
-    return parse
-
-
-def at_least_two(text: str) -> int:
-    """An integer >= 2 (folds, a swarm, a sample that must split in two)."""
-    value = _integer(text)
-    if value < 2:
-        raise argparse.ArgumentTypeError(f"expected an integer >= 2, got {value}")
-    return value
-
-
-def open_fraction(text: str) -> float:
-    """A number strictly between 0 and 1 (a part that must leave some on either side)."""
-    value = _number(text)
-    if not 0 < value < 1:
-        raise argparse.ArgumentTypeError(f"expected a number in (0, 1), got {text}")
-    return value
-
-
-def nonnegative_int(text: str) -> int:
-    """An integer >= 0."""
-    value = _integer(text)
-    if value < 0:
-        raise argparse.ArgumentTypeError(f"expected an integer >= 0, got {value}")
-    return value
-
-
-def finite_float(text: str) -> float:
-    """Any finite number (no nan or inf)."""
-    return _number(text)
-
-
-def positive_float(text: str) -> float:
-    """A finite number > 0."""
-    value = _number(text)
-    if value <= 0:
-        raise argparse.ArgumentTypeError(f"expected a number > 0, got {text}")
-    return value
-
-
-def nonnegative_float(text: str) -> float:
-    """A finite number >= 0."""
-    value = _number(text)
-    if value < 0:
-        raise argparse.ArgumentTypeError(f"expected a number >= 0, got {text}")
-    return value
-
-
-def fraction(text: str) -> float:
-    """A number in [0, 1]."""
-    value = _number(text)
-    if not 0 <= value <= 1:
-        raise argparse.ArgumentTypeError(f"expected a number in [0, 1], got {text}")
-    return value
+    return _rule(
+        _integer,
+        lambda v: low <= v <= high,
+        f"an integer in [{low}, {high}]",
+        "bounded integer",
+        f"An integer in [{low}, {high}].",
+    )
 
 
 def bounded_float(low: float | None = None, high: float | None = None):
     """An argparse type: a finite number in [low, high] (either bound optional)."""
-
-    def parse(text: str) -> float:
-        value = _number(text)
-        if (low is not None and value < low) or (high is not None and value > high):
-            lo = "-inf" if low is None else f"{low:g}"
-            hi = "inf" if high is None else f"{high:g}"
-            raise argparse.ArgumentTypeError(f"expected a number in [{lo}, {hi}], got {text}")
-        return value
-
-    parse.__name__ = "bounded number"
-    return parse
+    lo = "-inf" if low is None else f"{low:g}"
+    hi = "inf" if high is None else f"{high:g}"
+    return _rule(
+        _number,
+        lambda v: (low is None or v >= low) and (high is None or v <= high),
+        f"a number in [{lo}, {hi}]",
+        "bounded number",
+        f"A finite number in [{lo}, {hi}].",
+    )
 
 
 def install_sigterm_handler() -> None:
