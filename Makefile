@@ -40,11 +40,11 @@ format: $(STAMP)
 bench: $(STAMP)
 	$(VENV)/bin/locmap bench all
 
-# the demo (cached stages are reused), then README's and docs/experiments.md's demo tables
+# the demo (cached stages are reused), then docs/experiments.md's demo table and plot
 # rewritten from its results/study-demo/table.csv: published numbers are what the code prints
 docs-tables: $(STAMP)
 	$(VENV)/bin/locmap demo
-	$(PY) -m locmap.study.publish --results results/study-demo README.md docs/experiments.md
+	$(PY) -m locmap.study.publish --results results/study-demo docs/experiments.md
 	cp results/study-demo/map_error_vs_ate.png docs/img/demo_map_error_vs_ate.png
 
 clean:

@@ -1,4 +1,4 @@
-"""Published tables are what the code prints: rewrite them in README and docs from a run.
+"""Published tables are what the code prints: rewrite them in the docs from a run.
 
 ``make docs-tables`` (``python -m locmap.study.publish``) reads a finished study's
 ``table.csv`` and ``config.resolved.toml``, formats them with the same
@@ -27,7 +27,7 @@ from locmap.errors import ConfigError, DatasetFormatError, LocmapError
 
 __all__ = ["machine_line", "publish_tables", "study_table_markdown"]
 
-DEFAULT_DOCS = ("README.md", "docs/experiments.md")
+DEFAULT_DOCS = ("docs/experiments.md",)
 
 
 def _markers(name: str) -> tuple[str, str]:
@@ -156,8 +156,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     """``python -m locmap.study.publish [--results DIR] [DOC ...]``; returns the exit code."""
     parser = argparse.ArgumentParser(
         prog="python -m locmap.study.publish",
-        description="Rewrite the study tables in README and docs from a finished study's "
-        "table.csv.",
+        description="Rewrite the study tables in the docs from a finished study's table.csv.",
     )
     parser.add_argument("--results", default="results/study-demo", help="the study's folder")
     parser.add_argument("--name", help="block name (default: the folder's name)")
