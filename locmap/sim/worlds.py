@@ -10,7 +10,7 @@ as it was, so its collections and studies reproduce.
   brake), the thesis's 5 s wait after a drop before the settle checks (``settle_wait_s``),
   a blocked drive ended early (:data:`V1_BLOCKED_AFTER_S`), physics at
   :data:`V1_PHYSICS_HZ`, and on the lunar worlds :data:`V1_LUNAR_ROCKS`: boulders with flat
-  faces, and a size-frequency law with 5x the rocks above the wheel radius. Measured on a
+  faces, and a size-frequency law with 5.6x the rocks above the wheel radius. Measured on a
   295-trial sample of lunar-v1 (``python -m traversability.data.calibrate lunar-v1 --cells
   40 --repeats 1``): 8.5 % of the driven trials fail (thesis 9.1 %), 21 of 25 blocked
   (timeout), and 98.0 % of the outcomes repeat from starts moved by 2.5 cm and 0.3 deg
@@ -80,9 +80,9 @@ V1_PHYSICS_HZ = 120.0
 #: The rocks of the lunar v1 worlds. Boulders (flat tops, steep faces: a wheel cannot climb
 #: a face taller than its radius, the chassis cannot pass one taller than its 0.45 m
 #: clearance) and a flatter size-frequency law, ``N(>d) = 0.003 d^-1.7`` per m^2 up to 2 m:
-#: about as many rocks as v0 in all (8.9k on lunar-v1 against 9.3k; the small ones cost the
-#: truth map its time), 5x as many above the wheel radius (d > 0.46 m: 189 against 36) and
-#: 8x above the clearance (d > 0.75 m: 73 against 9). Chosen on a sample of the plan so that
+#: about as many rocks as v0 in all (8927 drawn on lunar-v1 against 9308; the small ones cost
+#: the truth map its time), 5.6x as many above the wheel radius (d > 0.46 m: 202 against 36)
+#: and 13x above the clearance (d > 0.75 m: 77 against 6). Chosen on a sample of the plan so that
 #: 8-15 % of the driven trials fail (0.003: 8.5 %; 0.004: 12.3 %, 0.005: 15.1 % at 60 Hz,
 #: with more lateral drift and less repeatable outcomes).
 V1_LUNAR_ROCKS = {
