@@ -345,6 +345,17 @@ class WorldSpec:
         The trial procedure's early verdict: a drive that has advanced less than 5 cm in this
         many seconds ends as ``timeout`` (blocked) at once instead of at the time limit.
         None (the v0 worlds): only the time limit.
+    settle_hz : float or None
+        Physics rate while a trial settles (the drop, the wait and the checks); the drive runs
+        at ``physics_hz``. None (v0, v1): ``physics_hz`` throughout.
+    settle_from_drop : bool
+        The settle checks run from the drop on, so the still run may begin during the wait;
+        the verdict still comes no earlier than ``settle_wait_s`` after the drop. False (v0,
+        v1): the checks begin when the wait ends.
+    settle_abandon : {"rest", "misplaced"}
+        When a settle rung is given up early (``TrialParams.abandon_at_rest_s``): after that
+        long at rest with the pose out of bounds (``"rest"``, v0 and v1), or after that long
+        with the pose out of bounds at all (``"misplaced"``).
     """
 
     id: str
@@ -371,6 +382,9 @@ class WorldSpec:
     rover: RoverParams = field(default_factory=RoverParams)
     settle_wait_s: float = 0.0
     blocked_after_s: float | None = None
+    settle_hz: float | None = None
+    settle_from_drop: bool = False
+    settle_abandon: Literal["rest", "misplaced"] = "rest"
 
     def __post_init__(self) -> None:
         if not isinstance(self.id, str) or not self.id:
@@ -399,6 +413,16 @@ class WorldSpec:
         _non_negative("world", wall_height_m=self.wall_height_m, settle_wait_s=self.settle_wait_s)
         if self.blocked_after_s is not None:
             _positive("world", blocked_after_s=self.blocked_after_s)
+        if self.settle_hz is not None:
+            _positive("world", settle_hz=self.settle_hz)
+        if self.settle_abandon not in ("rest", "misplaced"):
+            raise ConfigError(
+                f"world.settle_abandon: expected 'rest' or 'misplaced', got {self.settle_abandon!r}"
+            )
+        if not isinstance(self.settle_from_drop, bool):
+            raise ConfigError(
+                f"world.settle_from_drop: expected true or false, got {self.settle_from_drop!r}"
+            )
         lo, hi = self.z_range_m
         if not (isinstance(lo, (int, float)) and isinstance(hi, (int, float)) and lo <= hi):
             raise ConfigError(

@@ -431,6 +431,11 @@ class Rover:
         self.effort = params.drive_model == "effort"
         self.speed_cmd_m_s = 0.0  # effort drive: the ramped forward speed now
         self._held_rad: np.ndarray | None = None  # effort drive: wheel angles the brake holds
+        # What the motors were last sent (pybullet keeps motor targets between steps, so an
+        # unchanged set point is not sent again: the same physics, bit for bit, for less
+        # Python per step; both are forgotten by reset_drive).
+        self._sent_steer: tuple[float, ...] | None = None
+        self._braking = False
         self._configure()
 
     @classmethod
@@ -494,16 +499,19 @@ class Rover:
         )
         self.command = WheelCommand(steering_rad=steer, wheel_speed_rad_s=speed)
         pb, c, b = self._p, self.client, self.body
-        for j, target in zip(self.steering_joints, steer, strict=True):
-            pb.setJointMotorControl2(
-                b,
-                j,
-                pb.POSITION_CONTROL,
-                targetPosition=float(target),
-                force=p.max_steering_torque_nm,
-                maxVelocity=p.max_steering_rate_rad_s,
-                physicsClientId=c,
-            )
+        sent = tuple(float(a) for a in steer)
+        if sent != self._sent_steer:
+            for j, target in zip(self.steering_joints, sent, strict=True):
+                pb.setJointMotorControl2(
+                    b,
+                    j,
+                    pb.POSITION_CONTROL,
+                    targetPosition=target,
+                    force=p.max_steering_torque_nm,
+                    maxVelocity=p.max_steering_rate_rad_s,
+                    physicsClientId=c,
+                )
+        self._sent_steer = sent
         if self.effort:
             self._apply_effort()
             return
@@ -531,8 +539,10 @@ class Rover:
                 forces=[p.brake_torque_nm] * 4,
                 physicsClientId=c,
             )
+            self._braking = True
             return
         self._held_rad = None
+        self._braking = False
         omega = np.abs([s[1] for s in states])
         torque = p.max_wheel_torque_nm * np.clip(1.0 - omega / p.motor_no_load_speed_rad_s, 0, 1)
         pb.setJointMotorControlArray(
@@ -578,6 +588,8 @@ class Rover:
         """
         if not self.effort:
             return
+        if self._braking and self.linear_m_s == 0.0 and self.speed_cmd_m_s == 0.0:
+            return  # held by the brake: the same targets as last step (see __init__)
         target = self.linear_m_s
         step = self.params.speed_ramp_m_s2 * dt
         v = self.speed_cmd_m_s
@@ -589,6 +601,8 @@ class Rover:
         self.command = WheelCommand()
         self.speed_cmd_m_s = 0.0
         self._held_rad = None
+        self._sent_steer = None
+        self._braking = False
         self.drive(0.0, 0.0)
 
     def stop(self) -> None:

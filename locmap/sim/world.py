@@ -212,6 +212,7 @@ class World:
         if not (hz > 0 and math.isfinite(hz)):
             raise ConfigError(f"physics_hz: must be > 0, got {physics_hz!r}")
         self.dt = 1.0 / hz
+        self.physics_hz = hz  # the rate this world was built with (set_physics_hz changes dt)
         self.solver_iterations = int(solver_iterations or spec.solver_iterations)
         self.time_s = 0.0
 
@@ -432,6 +433,20 @@ class World:
             pb.resetJointState(body, j, 0.0, 0.0, physicsClientId=c)
         self.rover.reset_drive()
 
+    def set_physics_hz(self, hz: float | None = None) -> None:
+        """Step at ``hz`` from now on (None: back to the rate the world was built with).
+
+        The trials settle at a world's ``settle_hz`` and drive at its ``physics_hz``;
+        :meth:`reset` also returns to the built rate.
+        """
+        hz = self.physics_hz if hz is None else float(hz)
+        if not (hz > 0 and math.isfinite(hz)):
+            raise ConfigError(f"physics_hz: must be > 0, got {hz!r}")
+        dt = 1.0 / hz
+        if dt != self.dt:
+            self.dt = dt
+            self._p.setPhysicsEngineParameter(fixedTimeStep=dt, physicsClientId=self.client)
+
     def step(self, n: int = 1) -> float:
         """Advance ``n`` physics steps; returns the simulation time."""
         pb, c, rover, dt = self._p, self.client, self.rover, self.dt
@@ -454,6 +469,7 @@ class World:
     def reset(self) -> None:
         """Back to the state right after construction (rover at ``start``, time 0)."""
         self._p.restoreState(self._saved, physicsClientId=self.client)
+        self.set_physics_hz(None)
         self.time_s = 0.0
         self.rover.reset_drive()
 

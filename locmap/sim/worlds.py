@@ -16,6 +16,14 @@ as it was, so its collections and studies reproduce.
   (timeout), and 98.0 % of the outcomes repeat from starts moved by 2.5 cm and 0.3 deg
   (lunar-v0's sample: 2.9 %, 4 of 4 lateral drift, 93.5 %). docs/experiments.md has the
   whole calibration.
+- **v2**: v1 with a cheaper settle (the drive and the terrain are v1's): the rover settles at
+  :data:`V2_SETTLE_HZ` (the drive stays at 120 Hz), the settle checks run from the drop so
+  the still run may begin during the wait (the verdict still no earlier than 5 s after the
+  drop), and a rung is given up once the pose has been out of bounds for 1 s, at rest or not
+  (a rover that landed on its back rocks for up to the whole 15 s rung otherwise). A trial
+  costs 0.30 s against v1's 0.50 s of one core (65 trials of the lunar sample), which brings
+  the full lunar plan under the 30 min collection budget on 2 cores. On the 295-trial sample:
+  9.2 % of the driven trials fail (20 of 27 blocked), 96.6 % of the outcomes repeat.
 """
 
 from __future__ import annotations
@@ -38,6 +46,7 @@ __all__ = [
     "V1_BLOCKED_AFTER_S",
     "V1_LUNAR_ROCKS",
     "V1_PHYSICS_HZ",
+    "V2_SETTLE_HZ",
 ]
 
 #: The v1 rover: the scout's geometry and masses with an effort-limited drive. Each value
@@ -91,6 +100,13 @@ V1_LUNAR_ROCKS = {
     "rocks.exponent": 1.7,
     "rocks.max_diameter_m": 2.0,
 }
+
+
+#: Physics rate of the v2 worlds while a trial settles: the drop, the landing and the 5 s at
+#: rest decide only where the rover stands, not how it drives, and the v0 worlds settled at
+#: 60 Hz; half the steps of the 120 Hz drive (on the lunar sample the settle took 0.11 s of a
+#: core per trial at 60 Hz, the drive 0.16 s).
+V2_SETTLE_HZ = 60.0
 
 
 def _v1(v0_id: str, description: str, **overrides) -> WorldSpec:
@@ -187,3 +203,23 @@ register_world(_v1("mars-v0", f"thesis martian world, {_V1_TEXT}"))
 register_world(_v1("lunar-small-v0", f"demo world, {_V1_TEXT}, boulders", **V1_LUNAR_ROCKS))
 # the test world keeps its small rocks (12 m across), as boulders
 register_world(_v1("tiny-v0", f"test world, {_V1_TEXT}", **{"rocks.shape": "boulder"}))
+
+
+def _v2(v1_id: str, description: str) -> WorldSpec:
+    from locmap.sim.registry import world_spec
+
+    return spec_replace(
+        world_spec(v1_id),
+        id=v1_id.replace("-v1", "-v2"),
+        description=description,
+        settle_hz=V2_SETTLE_HZ,
+        settle_from_drop=True,
+        settle_abandon="misplaced",
+    )
+
+
+_V2_TEXT = "v2: v1 with a 60 Hz settle, checks from the drop, misplaced rungs given up"
+register_world(_v2("lunar-v1", f"thesis lunar world, {_V2_TEXT}"))
+register_world(_v2("mars-v1", f"thesis martian world, {_V2_TEXT}"))
+register_world(_v2("lunar-small-v1", f"demo world, {_V2_TEXT}"))
+register_world(_v2("tiny-v1", f"test world, {_V2_TEXT}"))

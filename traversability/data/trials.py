@@ -99,12 +99,24 @@ class TrialParams:
         A drive that advanced less than :data:`BLOCKED_PROGRESS_M` along its heading in the
         last ``blocked_after_s`` seconds ends as ``timeout`` at once; None = the world's
         ``blocked_after_s`` (None in the v0 worlds: only the time limit), ``inf`` = never.
+    settle_hz : float or None
+        Physics rate while settling; None = the world's ``settle_hz`` (None: its
+        ``physics_hz``). The drive always runs at the world's ``physics_hz``.
+    settle_from_drop : bool or None
+        Run the settle checks from the drop on, the verdict no earlier than the wait;
+        None = the world's ``settle_from_drop`` (lunar-v2 / mars-v2: True).
     abandon_at_rest_s : float
         A drop height is given up early when the rover has been at rest (velocity criteria
         met) for this long with its pose out of bounds (tilt, offset or heading): a rover at
         rest does not move back by itself, and starts on rough ground otherwise spend up to
         10 s per rung waiting for a verdict that is already clear. ``inf`` gives the plain
         procedure.
+    settle_abandon : {"rest", "misplaced"} or None
+        What ``abandon_at_rest_s`` counts: checks at rest with the pose out of bounds
+        (``"rest"``), or any check with the pose out of bounds (``"misplaced"``: a rover
+        that landed on its back or turned away gives up the rung without waiting to come to
+        rest, which on lunar-v1 takes up to the whole 15 s rung while it rocks); None = the
+        world's ``settle_abandon``.
     """
 
     drop_heights_m: tuple[float, ...] = DROP_HEIGHTS_M
@@ -126,6 +138,9 @@ class TrialParams:
     abandon_at_rest_s: float = 1.0
     settle_wait_s: float | None = None
     blocked_after_s: float | None = None
+    settle_hz: float | None = None
+    settle_from_drop: bool | None = None
+    settle_abandon: str | None = None
 
     def __post_init__(self) -> None:
         hs = tuple(float(h) for h in self.drop_heights_m)
@@ -142,6 +157,26 @@ class TrialParams:
                     isinstance(value, (int, float)) and math.isfinite(value) and value >= 0
                 ):
                     raise ConfigError(f"trial.settle_wait_s: must be a number >= 0, got {value!r}")
+                continue
+            if name == "settle_hz":
+                if value is not None and not (
+                    isinstance(value, (int, float)) and math.isfinite(value) and value > 0
+                ):
+                    raise ConfigError(
+                        f"trial.settle_hz: must be a finite number > 0, got {value!r}"
+                    )
+                continue
+            if name == "settle_from_drop":
+                if value is not None and not isinstance(value, bool):
+                    raise ConfigError(
+                        f"trial.settle_from_drop: expected true or false, got {value!r}"
+                    )
+                continue
+            if name == "settle_abandon":
+                if value not in (None, "rest", "misplaced"):
+                    raise ConfigError(
+                        f"trial.settle_abandon: expected 'rest' or 'misplaced', got {value!r}"
+                    )
                 continue
             if name == "blocked_after_s":
                 if value is not None and not (isinstance(value, (int, float)) and value > 0):
@@ -194,7 +229,20 @@ def _cell_world(world: Any, spec: TrialSpec, params: TrialParams):
 
 
 def _settle(w, spec: TrialSpec, params: TrialParams) -> float | None:
-    """Try the drop ladder; the drop height that settled, or None."""
+    """Try the drop ladder; the drop height that settled, or None.
+
+    Runs at the world's (or the parameters') settle rate and leaves the world at its built
+    physics rate for the drive.
+    """
+    hz = w.spec.settle_hz if params.settle_hz is None else params.settle_hz
+    w.set_physics_hz(hz)
+    try:
+        return _settle_ladder(w, spec, params)
+    finally:
+        w.set_physics_hz(None)
+
+
+def _settle_ladder(w, spec: TrialSpec, params: TrialParams) -> float | None:
     pb, cl, body = w._p, w.client, w.rover.body
     steps = max(1, round(params.settle_check_s / w.dt))
     checks = round(params.settle_timeout_s / params.settle_check_s)
@@ -205,7 +253,21 @@ def _settle(w, spec: TrialSpec, params: TrialParams) -> float | None:
     yaw_tol = math.radians(params.max_start_yaw_deg)
     abandon = params.abandon_at_rest_s / params.settle_check_s
     wait_s = w.spec.settle_wait_s if params.settle_wait_s is None else params.settle_wait_s
-    wait_steps = round(wait_s / w.dt)
+    from_drop = (
+        w.spec.settle_from_drop if params.settle_from_drop is None else params.settle_from_drop
+    )
+    abandon_moving = (
+        w.spec.settle_abandon if params.settle_abandon is None else params.settle_abandon
+    ) == "misplaced"
+    if from_drop:
+        # the checks run through the wait: no verdict before check `first`, and as many
+        # checks after the wait as without the overlap (the same longest rung)
+        first = round(wait_s / params.settle_check_s)
+        wait_steps = 0
+    else:
+        first = 0
+        wait_steps = round(wait_s / w.dt)
+    checks += first
     for h in params.drop_heights_m:
         w.teleport(spec.x, spec.y, spec.yaw, drop_height_m=h)
         if wait_steps:
@@ -224,8 +286,8 @@ def _settle(w, spec: TrialSpec, params: TrialParams) -> float | None:
                 and abs(_wrap(yaw - spec.yaw)) <= yaw_tol
             )
             ok_run = ok_run + 1 if rest and placed else 0
-            stuck_run = stuck_run + 1 if rest and not placed else 0
-            if ok_run >= need:
+            stuck_run = stuck_run + 1 if (rest or abandon_moving) and not placed else 0
+            if ok_run >= need and k + 1 >= first:
                 return h
             # the remaining checks cannot make up a full still run any more
             if ok_run + (checks - k - 1) < need or stuck_run >= abandon:
