@@ -21,9 +21,10 @@ as it was, so its collections and studies reproduce.
   the still run may begin during the wait (the verdict still no earlier than 5 s after the
   drop), and a rung is given up once the pose has been out of bounds for 1 s, at rest or not
   (a rover that landed on its back rocks for up to the whole 15 s rung otherwise). A trial
-  costs 0.30 s against v1's 0.50 s of one core (65 trials of the lunar sample), which brings
-  the full lunar plan under the 30 min collection budget on 2 cores. On the 295-trial sample:
-  9.2 % of the driven trials fail (20 of 27 blocked), 96.6 % of the outcomes repeat.
+  costs about 55 % of a v1 trial (the settle a third; 65 trials of the lunar sample, same
+  process and load), and the whole lunar-v2 plan runs in 28 min on 2 cores (v1: about 58
+  min extrapolated). The full lunar-v2 collection: 11.3 % of the 7999 driven trials fail, 82
+  % of them blocked (docs/experiments.md).
 """
 
 from __future__ import annotations
@@ -102,20 +103,29 @@ V1_LUNAR_ROCKS = {
 }
 
 
-#: Physics rate of the v2 worlds while a trial settles: the drop, the landing and the 5 s at
-#: rest decide only where the rover stands, not how it drives, and the v0 worlds settled at
-#: 60 Hz; half the steps of the 120 Hz drive (on the lunar sample the settle took 0.11 s of a
-#: core per trial at 60 Hz, the drive 0.16 s).
+#: Physics rate of the v2 worlds while a trial settles. The drop, the landing and the 5 s at
+#: rest only decide where the rover starts from; the rock contacts that made 60 Hz outcomes
+#: chaotic (V1_PHYSICS_HZ) happen in the drive, which stays at 120 Hz. The v0 worlds settled
+#: at 60 Hz too. On 65 trials of the lunar sample the settle took 0.12 s of a core per trial
+#: at 60 Hz (0.36-0.41 s at 120 Hz without the other v2 changes), the drive 0.17 s.
 V2_SETTLE_HZ = 60.0
 
 
-def _v1(v0_id: str, description: str, **overrides) -> WorldSpec:
+def _next_version(base_id: str, version: int, description: str, **overrides) -> WorldSpec:
+    """``base_id``'s spec as ``name-v<version>`` with ``overrides`` (dotted keys for tables)."""
     from locmap.sim.registry import world_spec
 
+    name = base_id.rsplit("-v", 1)[0]
     return spec_replace(
-        world_spec(v0_id),
-        id=v0_id.replace("-v0", "-v1"),
-        description=description,
+        world_spec(base_id), id=f"{name}-v{version}", description=description, **overrides
+    )
+
+
+def _v1(v0_id: str, description: str, **overrides) -> WorldSpec:
+    return _next_version(
+        v0_id,
+        1,
+        description,
         rover=EFFORT_ROVER,
         settle_wait_s=THESIS_SETTLE_WAIT_S,
         blocked_after_s=V1_BLOCKED_AFTER_S,
@@ -206,12 +216,10 @@ register_world(_v1("tiny-v0", f"test world, {_V1_TEXT}", **{"rocks.shape": "boul
 
 
 def _v2(v1_id: str, description: str) -> WorldSpec:
-    from locmap.sim.registry import world_spec
-
-    return spec_replace(
-        world_spec(v1_id),
-        id=v1_id.replace("-v1", "-v2"),
-        description=description,
+    return _next_version(
+        v1_id,
+        2,
+        description,
         settle_hz=V2_SETTLE_HZ,
         settle_from_drop=True,
         settle_abandon="misplaced",

@@ -416,6 +416,7 @@ def main(argv: Sequence[str] | None = None) -> int:
 
         from locmap.config import replace
         from traversability.data.dataset_io import read_strip_dataset
+        from traversability.learn.report import jsonable
         from traversability.learn.train import TrainConfig
 
         inputs = {"--dataset": args.dataset}
@@ -455,28 +456,13 @@ def main(argv: Sequence[str] | None = None) -> int:
             result["transfer"]["dataset"] = str(args.transfer)
         text = format_markdown(result)
         with StagedOutputs() as staged:
-            staged.file(out).write_text(json.dumps(_jsonable(result), indent=1) + "\n")
+            staged.file(out).write_text(json.dumps(jsonable(result), indent=1) + "\n")
             staged.file(md).write_text(text)
     except LocmapError as exc:
         print(f"{parser.prog}: error: {exc}", file=sys.stderr)
         return 2
     print(text, end="")
     return 0
-
-
-def _jsonable(obj):
-    if isinstance(obj, dict):
-        return {str(k): _jsonable(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [_jsonable(v) for v in obj]
-    if isinstance(obj, (np.floating, float)):
-        v = float(obj)
-        return v if math.isfinite(v) else None
-    if isinstance(obj, (np.integer,)):
-        return int(obj)
-    if isinstance(obj, np.bool_):
-        return bool(obj)
-    return obj
 
 
 if __name__ == "__main__":  # pragma: no cover
