@@ -40,6 +40,10 @@ _PROVIDED = {
         "traversability.learn.cli",
         "the traversability baselines (traversability.learn.baselines)",
     ),
+    "compare": (
+        "traversability.learn.cli",
+        "the CNN-against-baselines comparison (traversability.learn.compare)",
+    ),
     "study": ("locmap.study.cli", "the study pipeline (locmap.study)"),
 }
 

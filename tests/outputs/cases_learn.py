@@ -1,4 +1,4 @@
-"""Output cases of the learn commands: ``train`` and ``baselines`` (see cases.py).
+"""Output cases of the learn commands: ``train``, ``baselines`` and ``compare`` (see cases.py).
 
 Inputs are tiny StripDatasets (synthetic strips written with ``write_strip_dataset``); the
 late failures pass the output checks, read and split the data, and fail inside the run:
@@ -74,6 +74,23 @@ def _baselines(tmp: Path) -> Setup:
     )
 
 
+def _compare(tmp: Path) -> Setup:
+    data = _datasets(tmp)
+    base = ["compare", "--seeds", "0", "--epochs", "1", "--n-boot", "5", "--method", "max-height"]
+
+    def argv(out, dataset="good"):
+        return [*base, "--dataset", str(data[dataset]), "--out", out]
+
+    return Setup(
+        argv=lambda out: argv(out),
+        inputs=[data["good"]],
+        late={
+            "all-nan-strips": lambda out: argv(out, "nan"),
+            "test-part-without-successes": lambda out: argv(out, "failures"),
+        },
+    )
+
+
 CASES = [
     Case(
         "train",
@@ -83,4 +100,11 @@ CASES = [
         resume_flag="--resume",
     ),
     Case("baselines", "dir", _baselines, late=("all-nan-strips", "too-few-strips")),
+    Case(
+        "compare",
+        "file",
+        _compare,
+        suffix=".json",
+        late=("all-nan-strips", "test-part-without-successes"),
+    ),
 ]

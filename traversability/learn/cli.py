@@ -35,7 +35,7 @@ from locmap.arguments import (
     seed,
 )
 
-__all__ = ["configure_baselines", "configure_train"]
+__all__ = ["configure_baselines", "configure_compare", "configure_train"]
 
 #: :data:`traversability.learn.models.DEFAULT_MODEL`, spelled out so that building the parser does
 #: not import torch (a test keeps the two equal).
@@ -434,4 +434,89 @@ def _cmd_baselines(args: argparse.Namespace) -> int:
         _time_histogram(ds, run_dir)
     print(table, end="")
     _print_notes(notes)
+    return 0
+
+
+def configure_compare(parser: argparse.ArgumentParser):
+    """the compact CNN against every baseline over seeds, with McNemar and bootstrap tests"""  # noqa: D400, D403
+    from traversability.learn.baselines import available_baselines
+
+    parser.description = (
+        "Split a StripDataset once, train the compact CNN (classification and time) for each "
+        "seed, fit every baseline ordinary and optimal, score all on the same test strips and "
+        "write the scores, the exact McNemar tests, paired bootstrap intervals and the mean "
+        "with its 95 %% interval over seeds to --out (.json) and a table beside it (.md). "
+        "--transfer scores the same models on all strips of another world. Example: locmap "
+        "compare --dataset strips.h5 --out compare.json --threads 2"
+    )
+    parser.add_argument(
+        "--dataset", required=True, help="StripDataset HDF5 file, or synthetic:N[:SEED]"
+    )
+    parser.add_argument("--out", required=True, help="result .json (a .md table beside it)")
+    parser.add_argument(
+        "--seeds", type=seed, nargs="+", default=[0, 1, 2], help="training seeds (0 1 2)"
+    )
+    parser.add_argument("--split", choices=("stratified", "region"), default="stratified")
+    parser.add_argument("--test-fraction", type=open_fraction, default=0.2, help="test part (0.2)")
+    parser.add_argument("--split-seed", type=seed, default=0, help="seed of the split (0)")
+    parser.add_argument("--block", type=positive_float, default=20.0, help="region block edge in m")
+    parser.add_argument("--epochs", type=positive_int, default=30, help="CNN epochs (30)")
+    parser.add_argument("--patience", type=positive_int, default=8, help="early stopping (8)")
+    parser.add_argument(
+        "--threads", type=bounded_int(1, 1024), default=None, help="torch CPU threads"
+    )
+    parser.add_argument("--n-boot", type=positive_int, default=2000, help="bootstrap resamples")
+    parser.add_argument("--transfer", help="another world's StripDataset, scored whole")
+    parser.add_argument(
+        "--method",
+        action="append",
+        choices=available_baselines(),
+        help="baseline (repeatable; default all)",
+    )
+    return _cmd_compare
+
+
+def _cmd_compare(args: argparse.Namespace) -> int:
+    """Check the outputs, compare, then write the JSON and the table together."""
+    from locmap.config import replace
+    from locmap.outputs import StagedOutputs, check_output_file
+    from traversability.learn.compare import compare_models, format_markdown
+    from traversability.learn.report import jsonable
+    from traversability.learn.train import TrainConfig
+
+    inputs = {"--dataset": _dataset_file(args.dataset)}
+    if args.transfer:
+        inputs["--transfer"] = args.transfer
+    out = Path(args.out)
+    check_output_file(out, option="--out", inputs=inputs)
+    md = out.with_suffix(".md")
+    check_output_file(md, option="--out (its .md table)", inputs=inputs)
+    cfg = replace(TrainConfig(), epochs=args.epochs, patience=args.patience)
+    cfg.validate()
+    ds = _load_dataset(args.dataset)
+    other = _load_dataset(args.transfer) if args.transfer else None
+    if args.threads:
+        import torch
+
+        torch.set_num_threads(args.threads)
+    result = compare_models(
+        ds,
+        seeds=args.seeds,
+        split=args.split,
+        test_fraction=args.test_fraction,
+        split_seed=args.split_seed,
+        block_m=args.block,
+        train=cfg,
+        transfer=other,
+        methods=args.method,
+        n_boot=args.n_boot,
+    )
+    result["dataset"] = str(args.dataset)
+    if other is not None:
+        result["transfer"]["dataset"] = str(args.transfer)
+    text = format_markdown(result)
+    with StagedOutputs() as staged:
+        staged.file(out).write_text(json.dumps(jsonable(result), indent=1) + "\n")
+        staged.file(md).write_text(text)
+    print(text, end="")
     return 0

@@ -1,6 +1,6 @@
 """The thesis headline on one StripDataset: the compact CNN against every baseline, with tests.
 
-``python -m traversability.learn.compare --dataset STRIPS.h5 --out compare.json`` splits the
+``locmap compare --dataset STRIPS.h5 --out compare.json`` (:func:`compare_models`) splits the
 strips once (``--split stratified``: 80/20 keeping the class balance, or ``region``: whole
 blocks of the world; ``--split-seed``), then for each training seed (``--seeds 0 1 2``)
 trains the CNN twice (classification and time regression) and fits every baseline both ways
@@ -26,9 +26,7 @@ options given), its early stopping uses a validation part of the training strips
 
 from __future__ import annotations
 
-import json
 import math
-import sys
 import time
 from collections.abc import Sequence
 
@@ -375,95 +373,3 @@ def format_markdown(result: dict) -> str:
             f"{_fmt(t['cnn_accuracy_change'], 'accuracy')}.",
         ]
     return "\n".join(lines) + "\n"
-
-
-def main(argv: Sequence[str] | None = None) -> int:
-    """The command line: writes the result JSON (and its markdown beside it)."""
-    from locmap.arguments import (
-        OneLineArgumentParser,
-        nonnegative_int,
-        open_fraction,
-        positive_float,
-        positive_int,
-        seed,
-    )
-    from locmap.errors import LocmapError
-    from locmap.outputs import StagedOutputs, check_output_file
-
-    parser = OneLineArgumentParser(
-        prog="python -m traversability.learn.compare",
-        description="The compact CNN against every baseline on one StripDataset, 3 seeds.",
-    )
-    parser.add_argument("--dataset", required=True, help="StripDataset .h5")
-    parser.add_argument("--out", required=True, help="result .json (a .md table beside it)")
-    parser.add_argument("--seeds", type=seed, nargs="+", default=[0, 1, 2])
-    parser.add_argument("--split", choices=("stratified", "region"), default="stratified")
-    parser.add_argument("--test-fraction", type=open_fraction, default=0.2)
-    parser.add_argument("--split-seed", type=seed, default=0)
-    parser.add_argument("--block", type=positive_float, default=20.0, help="region block [m]")
-    parser.add_argument("--epochs", type=positive_int, default=30)
-    parser.add_argument("--patience", type=positive_int, default=8)
-    parser.add_argument("--threads", type=positive_int, default=None, help="torch CPU threads")
-    parser.add_argument("--n-boot", type=positive_int, default=2000)
-    parser.add_argument("--transfer", help="another world's StripDataset, scored whole")
-    parser.add_argument(
-        "--method", action="append", help="baseline (repeatable; default all)", default=None
-    )
-    parser.add_argument("--max-train-samples", type=nonnegative_int, default=None)
-    args = parser.parse_args(argv)
-    try:
-        from pathlib import Path
-
-        from locmap.config import replace
-        from traversability.data.dataset_io import read_strip_dataset
-        from traversability.learn.report import jsonable
-        from traversability.learn.train import TrainConfig
-
-        inputs = {"--dataset": args.dataset}
-        if args.transfer:
-            inputs["--transfer"] = args.transfer
-        out = Path(args.out)
-        check_output_file(out, option="--out", inputs=inputs)
-        md = out.with_suffix(".md")
-        check_output_file(md, option="--out (its .md)", inputs=inputs)
-        cfg = replace(
-            TrainConfig(),
-            epochs=args.epochs,
-            patience=args.patience,
-            max_train_samples=args.max_train_samples or None,
-        )
-        cfg.validate()
-        ds = read_strip_dataset(args.dataset)
-        other = read_strip_dataset(args.transfer) if args.transfer else None
-        if args.threads:
-            import torch
-
-            torch.set_num_threads(args.threads)
-        result = compare_models(
-            ds,
-            seeds=args.seeds,
-            split=args.split,
-            test_fraction=args.test_fraction,
-            split_seed=args.split_seed,
-            block_m=args.block,
-            train=cfg,
-            transfer=other,
-            methods=args.method,
-            n_boot=args.n_boot,
-        )
-        result["dataset"] = str(args.dataset)
-        if args.transfer:
-            result["transfer"]["dataset"] = str(args.transfer)
-        text = format_markdown(result)
-        with StagedOutputs() as staged:
-            staged.file(out).write_text(json.dumps(jsonable(result), indent=1) + "\n")
-            staged.file(md).write_text(text)
-    except LocmapError as exc:
-        print(f"{parser.prog}: error: {exc}", file=sys.stderr)
-        return 2
-    print(text, end="")
-    return 0
-
-
-if __name__ == "__main__":  # pragma: no cover
-    sys.exit(main())

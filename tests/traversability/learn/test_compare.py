@@ -12,11 +12,12 @@ import json
 import numpy as np
 import pytest
 
+from locmap.cli import main
 from locmap.errors import InputError
 from traversability.data.dataset import stratified_split
 from traversability.data.dataset_io import write_strip_dataset
 from traversability.data.synthetic import make_synthetic_strips
-from traversability.learn.compare import compare_models, format_markdown, main
+from traversability.learn.compare import compare_models, format_markdown
 from traversability.learn.train import TrainConfig
 
 FAST = TrainConfig(epochs=1, patience=1, batch_size=32)
@@ -97,7 +98,7 @@ def test_the_command_writes_json_and_markdown_and_is_deterministic(tmp_path, dat
     ds, _ = data
     path = tmp_path / "strips.h5"
     write_strip_dataset(path, ds.subset(np.arange(120)))
-    args = ["--dataset", str(path), "--seeds", "0", "--epochs", "1", "--n-boot", "20"]
+    args = ["compare", "--dataset", str(path), "--seeds", "0", "--epochs", "1", "--n-boot", "20"]
     args += [a for m in METHODS for a in ("--method", m)]
     assert main([*args, "--out", str(tmp_path / "a.json")]) == 0
     assert main([*args, "--out", str(tmp_path / "b.json")]) == 0
