@@ -7,14 +7,21 @@ from pathlib import Path
 from locmap.cli import main
 
 
-def run_cli(argv, capsys) -> tuple[int, str]:
-    """``locmap.cli.main(argv)``: (exit code, stderr); an argparse exit counts as its code."""
+def run_cli_full(argv, capsys) -> tuple[int, str, str]:
+    """``locmap.cli.main(argv)``: (exit code, stdout, stderr); an argparse exit is its code."""
     capsys.readouterr()
     try:
         rc = main([str(a) for a in argv])
     except SystemExit as exc:  # argparse
         rc = exc.code
-    return rc, capsys.readouterr().err
+    out, err = capsys.readouterr()
+    return rc, out, err
+
+
+def run_cli(argv, capsys) -> tuple[int, str]:
+    """``locmap.cli.main(argv)``: (exit code, stderr); an argparse exit counts as its code."""
+    rc, _, err = run_cli_full(argv, capsys)
+    return rc, err
 
 
 def one_line(err: str, *words: str) -> str:

@@ -6,17 +6,7 @@ import json
 
 import pytest
 
-from locmap.cli import main
-
-
-def _run(argv: list[str], capsys) -> tuple[int, str, str]:
-    capsys.readouterr()
-    try:
-        rc = main(argv)
-    except SystemExit as exc:  # argparse refuses a bad option value
-        rc = exc.code
-    out, err = capsys.readouterr()
-    return rc, out, err
+from .._cli import run_cli_full as _run
 
 
 @pytest.mark.parametrize(

@@ -14,19 +14,9 @@ from pathlib import Path
 
 import pytest
 
-from locmap.cli import main
 from locmap.errors import ConfigError, LocmapError, OutputPathError
 
-
-def _run(argv: list[str], capsys) -> tuple[int, str, str]:
-    capsys.readouterr()
-    try:
-        rc = main(argv)
-    except SystemExit as exc:  # argparse refuses a bad option value
-        rc = exc.code
-    out, err = capsys.readouterr()
-    return rc, out, err
-
+from .._cli import run_cli_full as _run
 
 BAD_OPTIONS = [
     ("collect", "--seed", "-1"),
