@@ -32,6 +32,7 @@ output_dir = "results"
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 import difflib
 import functools
@@ -498,13 +499,17 @@ def replace(obj: T, **overrides: Any) -> T:
     if not _is_dataclass_instance(obj):
         raise TypeError(f"replace needs a dataclass instance, got {type(obj)!r}")
     nested: dict[str, Any] = {}
+    dotted: set[int] = set()  # the tables the dotted keys made (not mappings given as values)
     for key, value in overrides.items():
         if not _DOTTED_KEY.match(key):
             raise ConfigError(f"<overrides>: invalid key {key!r}")
         *parents, leaf = key.split(".")
         table = nested
         for i, part in enumerate(parents):
-            table = table.setdefault(part, {})
+            if part not in table:
+                table[part] = {}
+                dotted.add(id(table[part]))
+            table = table[part]
             if not isinstance(table, dict):
                 raise ConfigError(
                     f"<overrides>: {key!r} conflicts with {'.'.join(parents[: i + 1])!r}"
@@ -512,7 +517,27 @@ def replace(obj: T, **overrides: Any) -> T:
         if leaf in table and (isinstance(table[leaf], dict) or isinstance(value, Mapping)):
             raise ConfigError(f"<overrides>: {key!r} is given twice or conflicts")
         table[leaf] = value
-    return _build(type(obj), nested, (), "<overrides>", obj)
+    return _build(type(obj), _merge_plain_dicts(nested, obj, dotted), (), "<overrides>", obj)
+
+
+def _merge_plain_dicts(nested: dict, obj: Any, dotted: set) -> dict:
+    """Dotted keys into a plain-dict field change only the keys they name.
+
+    ``explore.lane_spacing_m=1.5`` when ``explore`` is a ``dict``: its other keys (and
+    nested tables) are kept, as for a dataclass field.
+    """
+    out = dict(nested)
+    for name, value in nested.items():
+        if not isinstance(value, dict) or id(value) not in dotted:
+            continue
+        current = getattr(obj, name, None) if _is_dataclass_instance(obj) else obj.get(name)
+        if _is_dataclass_instance(current):
+            out[name] = _merge_plain_dicts(value, current, dotted)
+        elif isinstance(current, Mapping):
+            merged = copy.deepcopy(dict(current))
+            merged.update(_merge_plain_dicts(value, merged, dotted))
+            out[name] = merged
+    return out
 
 
 def parse_override(text: str) -> tuple[str, Any]:

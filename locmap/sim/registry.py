@@ -356,6 +356,9 @@ class WorldSpec:
         When a settle rung is given up early (``TrialParams.abandon_at_rest_s``): after that
         long at rest with the pose out of bounds (``"rest"``, v0 and v1), or after that long
         with the pose out of bounds at all (``"misplaced"``).
+    plan_cell_m : float
+        Edge of the trial plan's start cells (thesis: 4 m, one start per cell and
+        heading). Smaller cells put more starts on the same terrain (overlapping strips).
     """
 
     id: str
@@ -385,6 +388,7 @@ class WorldSpec:
     settle_hz: float | None = None
     settle_from_drop: bool = False
     settle_abandon: Literal["rest", "misplaced"] = "rest"
+    plan_cell_m: float = 4.0
 
     def __post_init__(self) -> None:
         if not isinstance(self.id, str) or not self.id:
@@ -409,6 +413,7 @@ class WorldSpec:
             gravity_m_s2=self.gravity_m_s2,
             friction=self.friction,
             physics_hz=self.physics_hz,
+            plan_cell_m=self.plan_cell_m,
         )
         _non_negative("world", wall_height_m=self.wall_height_m, settle_wait_s=self.settle_wait_s)
         if self.blocked_after_s is not None:

@@ -231,3 +231,29 @@ register_world(_v2("lunar-v1", f"thesis lunar world, {_V2_TEXT}"))
 register_world(_v2("mars-v1", f"thesis martian world, {_V2_TEXT}"))
 register_world(_v2("lunar-small-v1", f"demo world, {_V2_TEXT}"))
 register_world(_v2("tiny-v1", f"test world, {_V2_TEXT}"))
+
+#: The demo world's boulders: twice lunar-v1's density coefficient (V1_LUNAR_ROCKS), the same
+#: size law. Measured on lunar-small-v2's 536 starts (4 m cells): 0.003 leaves 8.4 % of them
+#: failing (45, 35 of them blocked), too few for a 10-minute demo's test part to tell a good map
+#: from a bad one; 0.006 fails 28.7 % (154: 116 blocked, 26 lateral, 12 never settled). A demo
+#: world, failure-rich on purpose; the thesis worlds keep the thesis's failure rate.
+DEMO_ROCKS = {**V1_LUNAR_ROCKS, "rocks.density_coefficient": 0.006}
+
+#: Start cells of the demo world's plan: 2 m instead of the thesis's 4 m, four times the starts
+#: on the same 40 m x 40 m (neighbouring strips overlap more; the region split keeps them apart).
+DEMO_PLAN_CELL_M = 2.0
+
+
+def _demo_world() -> WorldSpec:
+    from locmap.sim.registry import world_spec
+
+    return spec_replace(
+        world_spec("lunar-small-v2"),
+        id="lunar-demo-v2",
+        description="demo world: lunar-small-v2 with twice the boulders and starts every 2 m",
+        plan_cell_m=DEMO_PLAN_CELL_M,
+        **DEMO_ROCKS,
+    )
+
+
+register_world(_demo_world())

@@ -13,6 +13,7 @@ from __future__ import annotations
 import json
 import os
 import shutil
+import time
 from collections import Counter
 from collections.abc import Callable, Mapping
 from pathlib import Path
@@ -38,6 +39,9 @@ class StageCache:
     ----------
     hits, misses : collections.Counter
         Per stage name, how many lookups found a finished folder or computed one.
+    seconds : collections.Counter
+        Per stage name, the wall time spent computing (not in the records: a stage's
+        record depends only on its inputs).
     """
 
     def __init__(self, root: str | os.PathLike) -> None:
@@ -45,6 +49,7 @@ class StageCache:
         self.root.mkdir(parents=True, exist_ok=True)
         self.hits: Counter[str] = Counter()
         self.misses: Counter[str] = Counter()
+        self.seconds: Counter[str] = Counter()
 
     @staticmethod
     def key(stage: str, inputs: Mapping[str, Any]) -> str:
@@ -93,8 +98,10 @@ class StageCache:
         if tmp.exists():
             shutil.rmtree(tmp)
         tmp.mkdir()
+        t0 = time.perf_counter()
         try:
             result = compute(tmp)
+            self.seconds[stage] += time.perf_counter() - t0
             record = {
                 "stage": stage,
                 "key": final.name,

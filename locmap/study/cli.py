@@ -83,8 +83,15 @@ def run_from_args(args: argparse.Namespace) -> int:
         f"\n{config.name}: {len(result.rows)} rows in {result.seconds:.0f} s "
         f"({computed} stages computed, {reused} reused from the cache)"
     )
+    if result.stage_seconds:
+        spent = sorted(result.stage_seconds.items(), key=lambda kv: -kv[1])
+        print("compute by stage (summed over workers): "
+              + ", ".join(f"{k} {v:.0f} s" for k, v in spent))  # fmt: skip
     print(f"table:   {result.files['table']}")
     print(f"summary: {result.files['summary']}")
     for name, path in result.files["plots"].items():
         print(f"plot:    {path}  ({name})")
+    # the answer in one line per world, last, where a user looks
+    for line in result.headlines:
+        print(f"\n{line}")
     return 0

@@ -103,12 +103,25 @@ class TrialsConfig:
     keep_settle_failed : bool
         Keep the starts that never settled in the strip datasets, as negatives; by default
         they are left out, as the thesis abandons them (they stay in the TrialSet).
+    shipped : {"auto", "always", "never"}
+        Use the package's shipped trial set of a world (:mod:`traversability.data.shipped`)
+        instead of collecting it: where one exists (``auto``), for every world (``always``;
+        a world without one is refused before any work), or never. ``verify`` of its trials
+        are re-simulated first; a mismatch stops the study.
+    file : str
+        A collected TrialSet (``locmap collect``'s ``trials.h5``) to use instead of
+        collecting, checked like a shipped set; one world per study then. Empty: collect.
+    verify : int
+        Shipped (or ``file``) trials re-simulated before use (0: none).
     """
 
     max_trials: int | None = None
     params: dict[str, Any] = field(default_factory=dict)
     shard_size: int = 64
     keep_settle_failed: bool = False
+    shipped: Literal["auto", "always", "never"] = "auto"
+    file: str = ""
+    verify: int = 12
 
 
 #: The localizers of the demo study (study-demo.toml spells the same out).
@@ -132,12 +145,15 @@ DEMO_LOCALIZERS: tuple[LocalizerSpec, ...] = (
 
 
 def _demo_explore() -> dict[str, Any]:
-    # locmap/sim/presets/explore-quick.toml: lanes twice the swath apart, a keyframe per metre, the
-    # RSSI survey on (rssi-* localizers train on it)
+    # locmap/sim/presets/explore-quick.toml (a keyframe per metre, the RSSI survey on: rssi-*
+    # localizers train on it) with lanes 1.5 m apart, not 3 m: exploration coverage confounds
+    # the localization effect. On lunar-demo-v2 with 3 m lanes 4 of the 424 test strips had 80 %
+    # of their cells measured, and the ground-truth localizer's map lost 0.22 AUC against the
+    # true map (0.70 against 0.93); with 1.5 m lanes 374 strips, and 0.06 (0.87). 3.5x the frames.
     return {
         "mode": "kinematic",
         "speed_m_s": 1.2,
-        "lane_spacing_m": 3.0,
+        "lane_spacing_m": 1.5,
         "keyframe_distance_m": 1.0,
         "keyframe_angle_rad": 0.35,
         "sensors": {"landmarks": {"rate_hz": 5.0}},
@@ -146,9 +162,9 @@ def _demo_explore() -> dict[str, Any]:
 
 
 def _demo_models() -> tuple[ModelSpec, ...]:
-    # ~430 training strips with ~8 % failures: early stopping on a 43-strip validation part
-    # is noise, so the demo trains its full 25 epochs (the best validation loss is still kept)
-    return (ModelSpec("compact", train={"epochs": 25, "patience": 25, "lr": 1e-3}),)
+    # ~1700 training strips with ~26 % failures (lunar-demo-v2): 10 epochs, the time the demo
+    # has (the best validation loss is kept; no early stop within them)
+    return (ModelSpec("compact", train={"epochs": 10, "patience": 10, "lr": 1e-3}),)
 
 
 @dataclass(frozen=True)
@@ -188,13 +204,19 @@ class StudyConfig:
         for).
     scheduler : str or None
         Dask scheduler address (``tcp://host:8786``) or "local-cluster" (a LocalCluster).
+    n_boot : int
+        Bootstrap replicates of the intervals (:mod:`locmap.study.intervals`): test strips
+        and seeds resampled, the same draws for every map of a world.
+    coverage_threshold : float
+        Strips whose measured (not hole-filled) fraction is at least this are also scored
+        apart (the ``*_covered`` scores), to control for exploration coverage.
     """
 
     name: str = "study-demo"
-    worlds: tuple[str, ...] = ("lunar-small-v0",)
+    worlds: tuple[str, ...] = ("lunar-demo-v2",)
     seeds: tuple[int, ...] = (0,)
     localizers: tuple[LocalizerSpec, ...] = DEMO_LOCALIZERS
-    true_map: bool = False
+    true_map: bool = True
     explore: dict[str, Any] = field(default_factory=_demo_explore)
     map: dict[str, Any] = field(default_factory=lambda: {"resolution": 0.05, "fill": True})
     trials: TrialsConfig = field(default_factory=TrialsConfig)
@@ -207,6 +229,8 @@ class StudyConfig:
     region_block_m: float = 20.0
     workers: int = 2
     scheduler: str | None = None
+    n_boot: int = 1000
+    coverage_threshold: float = 0.8
 
 
 #: Columns of ``table.csv`` (one row per world, seed, localizer, method and fit).
@@ -283,9 +307,23 @@ def resolve_study(config: StudyConfig) -> _Resolved:
 
     for i, w in enumerate(config.worlds):
         try:
-            world_spec(w)
+            wspec = world_spec(w)
         except UnknownNameError as exc:
             raise UnknownNameError(f"worlds[{i}]: {exc}") from None
+        if config.trials.shipped == "always":
+            from traversability.data.shipped import shipped_trials_path
+
+            shipped_trials_path(wspec.id)  # a world without a shipped set fails now
+    if config.trials.file:
+        import os
+
+        if config.trials.shipped == "always":
+            raise ConfigError("trials.file: give a file or trials.shipped = 'always', not both")
+        if len(config.worlds) != 1:
+            raise ConfigError("trials.file: one TrialSet is one world's; the study has "
+                              f"{len(config.worlds)} worlds")  # fmt: skip
+        if not os.path.isfile(config.trials.file):
+            raise ConfigError(f"trials.file: {config.trials.file}: no such file")
     labels = [s.label for s in config.localizers]
     dup = sorted({x for x in labels if labels.count(x) > 1})
     if dup:
@@ -385,8 +423,14 @@ def _check_numbers(config: StudyConfig) -> None:
         seen.add(s)
     check_seed(config.split_seed, name="split_seed")
     _check_int("workers", config.workers, 1)
+    _check_int("n_boot", config.n_boot, 100)
     _check_int("trials.max_trials", config.trials.max_trials, 1, none_ok=True)
     _check_int("trials.shard_size", config.trials.shard_size, 1)
+    _check_int("trials.verify", config.trials.verify, 0)
+    if config.trials.shipped not in ("auto", "always", "never"):
+        raise ConfigError(
+            f"trials.shipped: expected 'auto', 'always' or 'never', got {config.trials.shipped!r}"
+        )
     if not isinstance(config.true_map, bool):
         raise ConfigError(f"true_map: expected True or False, got {config.true_map!r}")
     if not isinstance(config.trials.keep_settle_failed, bool):
@@ -394,6 +438,9 @@ def _check_numbers(config: StudyConfig) -> None:
             "trials.keep_settle_failed: expected True or False, "
             f"got {config.trials.keep_settle_failed!r}"
         )
+    ct = config.coverage_threshold
+    if not (isinstance(ct, int | float) and not isinstance(ct, bool) and 0.0 <= ct <= 1.0):
+        raise ConfigError(f"coverage_threshold: expected a number in [0, 1], got {ct!r}")
     for name, low, high in (("test_fraction", 0.0, 1.0), ("region_block_m", 0.0, None)):
         v = getattr(config, name)
         ok = isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v)

@@ -478,3 +478,184 @@ def _fail_name(v) -> str:
     if isinstance(v, (int, np.integer)) and 0 <= int(v) < len(FAIL_TYPES):
         return FAIL_TYPES[int(v)]
     return str(v)
+
+
+# ----------------------------------------------------------------------- the intervals
+
+_METRIC_NAMES = {"accuracy": "accuracy", "auc": "AUC", "time_rmse_s": "time RMSE [s]"}
+
+
+def _ci(r: dict, k: str, scale: float = 1.0, digits: int = 3) -> str:
+    v, lo, hi = (_num(r.get(k + s)) for s in ("", "_low", "_high"))
+    if not math.isfinite(v):
+        return "-"
+    if not (math.isfinite(lo) and math.isfinite(hi)):
+        return f"{scale * v:.{digits}f}"
+    return f"{scale * v:.{digits}f} [{scale * lo:.{digits}f}, {scale * hi:.{digits}f}]"
+
+
+def _budget_text(b: dict) -> str:
+    def m(v):
+        return "never" if v == math.inf else ("-" if not math.isfinite(v) else f"{v:.2f}")
+
+    s = f"{m(b['budget_m'])} m [{m(b['budget_low_m'])}, {m(b['budget_high_m'])}]"
+    return s + (" (extrapolated)" if b.get("extrapolated") else "")
+
+
+def intervals_markdown(intervals: dict, config) -> str:
+    """The summary's second part: scores with 95 % intervals, gaps, budgets, headlines.
+
+    One table per world: per map its ATE, the CNN's accuracy, AUC and time RMSE with their
+    intervals (on all test strips and on the covered ones), the gap to the best ordinary
+    baseline with its paired interval; then the budgets and the Spearman correlations.
+    """
+    rows, gaps = intervals.get("rows", []), intervals.get("gaps", [])
+    out = []
+    for world, info in intervals.get("worlds", {}).items():
+        cnn_rows = [r for r in rows if r["world"] == world and r["kind"] == "cnn"]
+        cnns = list(dict.fromkeys(r["method"] for r in cnn_rows))
+        head = ["map", "ATE [m]"]
+        for c in cnns:
+            head += [f"{c} accuracy [%]", f"{c} AUC", f"{c} time RMSE [s]"]
+            head += [f"{c} AUC (covered strips)", "gap acc [pts]", "gap AUC", "time RMSE ratio"]
+        lines = [
+            f"### {world}: 95 % intervals (bootstrap over test strips and seeds, "
+            f"{config.n_boot} replicates)",
+            "",
+            "| " + " | ".join(head) + " |",
+            "|" + "|".join("---" for _ in head) + "|",
+        ]
+        maps = list(dict.fromkeys(r["localizer"] for r in rows if r["world"] == world))
+        for loc in maps:
+            cells = [loc]
+            first = next(r for r in rows if r["world"] == world and r["localizer"] == loc)
+            cells.append(f"{first['ate_rmse_m']:.3f}")
+            for c in cnns:
+                r = next((x for x in cnn_rows if x["localizer"] == loc and x["method"] == c), {})
+                cov = _ci(r, "auc_covered")
+                if r:
+                    cov += f" (n {r['n_covered']:.0f})"
+                cells += [_ci(r, "accuracy", 100, 1), _ci(r, "auc"), _ci(r, "time_rmse_s"), cov]
+                for metric, key, scale, digits in (
+                    ("accuracy", "gap", 100, 1),
+                    ("auc", "gap", 1, 3),
+                    ("time_rmse_s", "ratio", 1, 2),
+                ):
+                    g = next(
+                        (g for g in gaps if g["world"] == world and g["localizer"] == loc
+                         and g["metric"] == metric and g["model"] == c),
+                        None,
+                    )  # fmt: skip
+                    cells.append(
+                        f"{_ci(g, key, scale, digits)} ({g['best_baseline']})" if g else "-"
+                    )
+            lines.append("| " + " | ".join(cells) + " |")
+        lines.append("")
+        lines.append(
+            f"{info['n_test']} test strips, {100 * info['always_positive']:.1f} % traversable "
+            f"(always traversable scores that accuracy, AUC 0.5); predicting the mean time: "
+            f"{info['predict_mean_time_rmse_s']:.3f} s RMSE. Gap: CNN minus the best ordinary-fit "
+            f"baseline of the same map (chosen on the test part, so the gap is conservative); "
+            f"time RMSE ratio: baseline / CNN. Covered strips: at least "
+            f"{100 * config.coverage_threshold:.0f} % of their cells measured, not hole-filled."
+        )
+        spear = {k: v for k, v in info.items() if k.startswith("spearman_")}
+        if spear:
+            lines.append(
+                "Spearman correlation with the ATE over the maps: "
+                + ", ".join(f"{k[9:].replace('_vs_ate', '')} {v:+.2f}" for k, v in spear.items())
+                + "."
+            )
+        bud = [b for b in intervals.get("budgets", []) if b["world"] == world]
+        if bud:
+            lines += [
+                "",
+                "Localization budget (the ATE at which the fitted score reaches the level):",
+                "",
+            ]
+            for b in bud:
+                target = (
+                    f"the best baseline's {info['reference']} level {b['level']:.3f}"
+                    if b["target"] == "best_baseline_true_map"
+                    else f"the trivial level {b['level']:.3f}"
+                )
+                lines.append(
+                    f"- {b['method']} ({b['fit']}), {_METRIC_NAMES[b['metric']]} to {target}: "
+                    f"{_budget_text(b)}"
+                )
+        lines += ["", f"**{info['headline']}**", ""]
+        out.append("\n".join(lines))
+    return "\n".join(out)
+
+
+def write_interval_plots(out: Path, intervals: dict) -> dict:
+    """``scores_vs_ate_<world>.png``: accuracy, AUC and time RMSE against ATE with intervals.
+
+    Per panel the CNN(s) and the best ordinary baseline of the reference map, with 95 %
+    interval bars, their fitted budget lines, the best baseline's reference level and the
+    trivial reference.
+    """
+    from locmap.study.intervals import ATE_FLOOR_M, METRICS
+
+    files = {}
+    rows = intervals.get("rows", [])
+    for world, info in intervals.get("worlds", {}).items():
+        wrows = [r for r in rows if r["world"] == world]
+        ref = info.get("reference")
+        fig = new_figure((13.5, 3.9))
+        for k, metric in enumerate(METRICS):
+            ax = fig.add_subplot(1, 3, k + 1)
+            best = next(
+                (g["best_baseline"] for g in intervals["gaps"]
+                 if g["world"] == world and g["localizer"] == ref and g["metric"] == metric),
+                None,
+            )  # fmt: skip
+            series = [(r["method"], "trained") for r in wrows if r["kind"] == "cnn"]
+            if best:
+                series.append((best, "ordinary"))
+            for i, (method, fit) in enumerate(dict.fromkeys(series)):
+                pts = sorted(
+                    (max(r["ate_rmse_m"], ATE_FLOOR_M), r[metric], r[f"{metric}_low"],
+                     r[f"{metric}_high"])
+                    for r in wrows
+                    if r["method"] == method and r["fit"] == fit and math.isfinite(_num(r[metric]))
+                )  # fmt: skip
+                if not pts:
+                    continue
+                x, y, lo, hi = (np.array(v, float) for v in zip(*pts, strict=True))
+                yerr = np.vstack([np.maximum(y - lo, 0), np.maximum(hi - y, 0)])
+                yerr = np.nan_to_num(yerr)
+                name = method if fit == "trained" else f"{method} (best baseline)"
+                color = f"C{i}"
+                ax.errorbar(x, y, yerr=yerr, fmt="o", ms=4, capsize=3, color=color, label=name)
+                b = next(
+                    (b for b in intervals["budgets"]
+                     if b["world"] == world and b["metric"] == metric
+                     and b["method"] == method and b["fit"] == fit),
+                    None,
+                )  # fmt: skip
+                if b and math.isfinite(b["slope"]):
+                    xs = np.geomspace(ATE_FLOOR_M, max(x.max(), ATE_FLOOR_M * 10), 50)
+                    ax.plot(xs, b["intercept"] + b["slope"] * np.log10(xs), "-", lw=1, color=color)
+            bl = next(
+                (b for b in intervals["budgets"] if b["world"] == world and b["metric"] == metric
+                 and b["target"] == "best_baseline_true_map"),
+                None,
+            )  # fmt: skip
+            if bl:
+                ax.axhline(bl["level"], ls="--", lw=1, color="grey",
+                           label=f"best baseline, {ref}")  # fmt: skip
+            trivial = {"accuracy": info["always_positive"], "auc": 0.5,
+                       "time_rmse_s": info["predict_mean_time_rmse_s"]}[metric]  # fmt: skip
+            ax.axhline(trivial, ls=":", lw=1, color="k", label="always traversable / mean time")
+            ax.set_xscale("log")
+            ax.set_xlabel(f"ATE RMSE [m] (below {ATE_FLOOR_M} m drawn at it)")
+            ax.set_ylabel(_METRIC_NAMES[metric])
+            ax.grid(True, alpha=0.3)
+            if k == 0:
+                ax.legend(fontsize=7, loc="lower left")
+        fig.suptitle(f"{world}: scores with 95 % intervals against the localization error",
+                     fontsize=10)  # fmt: skip
+        fig.subplots_adjust(top=0.86, wspace=0.32, bottom=0.16)
+        files[f"scores_vs_ate_{world}"] = save_figure(fig, out / f"scores_vs_ate_{world}.png")
+    return files

@@ -28,11 +28,12 @@ import json
 import os
 import time
 from collections import Counter
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 from locmap.study.cache import StageCache
+from locmap.study.intervals import study_intervals
 
 __all__ = ["StudyResult", "check_results_dir", "run_study"]
 
@@ -45,6 +46,8 @@ from locmap.study.config import (
     resolve_study,
 )
 from locmap.study.stages import (
+    COVERAGE_FILE,
+    PREDICTIONS_FILE,
     _progress_on,
     _stage_baselines,
     _stage_explore,
@@ -73,6 +76,13 @@ class StudyResult:
     cache_hits, cache_misses : dict of str to int
         Per stage, over the whole run (all workers).
     seconds : float
+    intervals : dict
+        :func:`locmap.study.intervals.study_intervals`: scores with 95 % intervals, the
+        CNN's gap to the best baseline, the localization budgets; ``headlines`` one line
+        per world.
+    stage_seconds : dict of str to float
+        Compute time per stage summed over the workers (0 for a stage found in the cache),
+        and ``intervals``: where the study's time went.
     """
 
     rows: list
@@ -82,6 +92,13 @@ class StudyResult:
     cache_hits: dict
     cache_misses: dict
     seconds: float
+    intervals: dict = field(default_factory=dict)
+    stage_seconds: dict = field(default_factory=dict)
+
+    @property
+    def headlines(self) -> list[str]:
+        """One line per world: the CNN on the reference map and on the worst map."""
+        return [w["headline"] for w in self.intervals.get("worlds", {}).values()]
 
 
 # ----------------------------------------------------------------------------- the stages
@@ -153,23 +170,35 @@ def _run_chain(chain: _Chain) -> dict:
             base[k] = st.get(k)
         timings["strips_s"] = st["seconds"]
     method_rows: list[dict] = []
+    predictions: list[str] = []
     for (model_label, _task), train_cfg in res.train.items():
         model_dir = _stage_model(cache, strips_dir, train_cfg, chain.seed, res, model_label)
         row = cache.record(model_dir)["result"]
         method_rows.append(row)
+        predictions.append(str(model_dir / PREDICTIONS_FILE))
         timings[f"train_{model_label}_{_task}_s"] = row["training"]["train_seconds"]
     if res.config.baselines:
         bl_dir = _stage_baselines(cache, strips_dir, chain.seed, res)
         method_rows.extend(cache.record(bl_dir)["result"])
+        predictions.append(str(bl_dir / PREDICTIONS_FILE))
     rows = [{**base, **r} for r in _merge_tasks(method_rows)]
     return {
         "rows": rows,
         "timings": {**base, **timings},
         "map": str(map_dir / map_file),
         "strips": str(strips_dir / "strips.h5"),
+        "coverage": str(strips_dir / COVERAGE_FILE),
+        "predictions": predictions,
+        "key": {
+            "world": chain.world,
+            "seed": chain.seed,
+            "localizer": label,
+            "family": base["family"],
+        },
         "trajectory": trajectory,
         "hits": dict(cache.hits),
         "misses": dict(cache.misses),
+        "seconds": dict(cache.seconds),
     }
 
 
@@ -371,6 +400,7 @@ def run_study(
                 )
     hits.update(cache.hits)
     misses.update(cache.misses)
+    stage_s: Counter = Counter(cache.seconds)
     outcomes = map_tasks(
         _run_chain,
         chains,
@@ -385,8 +415,19 @@ def run_study(
         timings.append(o["timings"])
         hits.update(o["hits"])
         misses.update(o["misses"])
+        stage_s.update(o["seconds"])
     rows = [{c: r.get(c) for c in TABLE_COLUMNS} for r in rows]
-    files = _write_outputs(out, config, rows, timings, outcomes, worlds_info, hits, misses, t_start)
+    _say(show, f"[{config.name}] intervals ({config.n_boot} bootstrap replicates)")
+    t_iv = time.perf_counter()
+    intervals = study_intervals(
+        outcomes, n_boot=config.n_boot, coverage_threshold=config.coverage_threshold
+    )
+    intervals["seconds"] = time.perf_counter() - t_iv
+    stage_s["intervals"] += intervals["seconds"]
+    files = _write_outputs(
+        out, config, rows, timings, outcomes, worlds_info, hits, misses, t_start, intervals,
+        stage_s,
+    )  # fmt: skip
     seconds = time.perf_counter() - t_start
     summary = files.pop("summary_text")
     return StudyResult(
@@ -397,10 +438,15 @@ def run_study(
         cache_hits=dict(hits),
         cache_misses=dict(misses),
         seconds=seconds,
+        intervals=intervals,
+        stage_seconds=dict(stage_s),
     )
 
 
-def _write_outputs(out: Path, config, rows, timings, outcomes, worlds_info, hits, misses, t_start):
+def _write_outputs(
+    out: Path, config, rows, timings, outcomes, worlds_info, hits, misses, t_start, intervals,
+    stage_s,
+):  # fmt: skip
     """Write the study's files all or nothing; returns their final paths (and the summary).
 
     Everything is made first in temporaries beside the targets (the plots in a scratch
@@ -425,8 +471,18 @@ def _write_outputs(out: Path, config, rows, timings, outcomes, worlds_info, hits
             study_report.write_csv(staged.file(files["table"]), rows, TABLE_COLUMNS)
             files["timings"] = out / "timings.csv"
             study_report.write_csv(staged.file(files["timings"]), timings)
+            for key, name in (("intervals", "rows"), ("gaps", "gaps"), ("budgets", "budgets")):
+                files[key] = out / f"{key}.csv"
+                study_report.write_csv(staged.file(files[key]), intervals[name])
+            files["headline"] = out / "headline.txt"
+            atomic_write_text(
+                staged.file(files["headline"]),
+                "".join(w["headline"] + "\n" for w in intervals["worlds"].values()),
+            )
             summary = study_report.summary_markdown(rows, config)
+            summary += "\n\n" + study_report.intervals_markdown(intervals, config)
             plots = study_report.write_plots(scratch, rows, outcomes, worlds_info, config)
+            plots.update(study_report.write_interval_plots(scratch, intervals))
             files["plots"] = {}
             for key, path in plots.items():
                 final = out / Path(path).name
@@ -435,7 +491,11 @@ def _write_outputs(out: Path, config, rows, timings, outcomes, worlds_info, hits
             seconds = time.perf_counter() - t_start
             cache_line = (
                 f"cache: {sum(hits.values())} stages reused, {sum(misses.values())} computed "
-                f"({json.dumps(dict(sorted(misses.items())))} computed)"
+                f"({json.dumps(dict(sorted(misses.items())))} computed); compute time by "
+                "stage, summed over the workers: "
+                + ", ".join(
+                    f"{k} {v:.0f} s" for k, v in sorted(stage_s.items(), key=lambda kv: -kv[1])
+                )
             )
             files["summary"] = out / "summary.md"
             atomic_write_text(

@@ -45,6 +45,9 @@ def _stage_trials(cache: StageCache, world: str, res: _Resolved, progress: bool)
         "params": _cfg_dict(res.trial_params),
     }
 
+    if cfg.trials.file or _use_shipped(world, cfg.trials.shipped):
+        return _stage_shipped_trials(cache, world, res, inputs)
+
     def compute(folder: Path):
         import shutil
 
@@ -69,6 +72,58 @@ def _stage_trials(cache: StageCache, world: str, res: _Resolved, progress: bool)
         return {
             "n_trials": len(ts),
             "success_rate": float(np.mean(ts.success)) if len(ts) else math.nan,
+        }
+
+    return cache.run("trials", inputs, compute)
+
+
+def _use_shipped(world: str, shipped: str) -> bool:
+    from locmap.sim.registry import world_spec
+    from traversability.data.shipped import SHIPPED_DIR
+
+    if shipped == "never":
+        return False
+    return shipped == "always" or (SHIPPED_DIR / f"{world_spec(world).id}.trials.h5").is_file()
+
+
+def _stage_shipped_trials(cache: StageCache, world: str, res: _Resolved, inputs: dict) -> Path:
+    """The world's shipped (or given) trials, after re-simulating a sample of them."""
+    import hashlib
+
+    from locmap.sim.registry import world_spec
+    from traversability.data.shipped import shipped_trials_path
+
+    cfg = res.config
+    path = Path(cfg.trials.file) if cfg.trials.file else shipped_trials_path(world_spec(world).id)
+    digest = hashlib.sha256(path.read_bytes()).hexdigest()[:20]
+    inputs = {**inputs, "shipped": digest, "verify": cfg.trials.verify}
+
+    def compute(folder: Path):
+        from traversability.data.shipped import verify_trials
+        from traversability.data.trialset_io import read_trialset, write_trialset
+
+        ts = read_trialset(path)
+        if ts.world_id != world_spec(world).id:
+            raise ConfigError(f"{path}: trials of world {ts.world_id!r}, not {world!r}")
+        recorded = (ts.config or {}).get("trial")
+        want = json.loads(json.dumps(res.trial_params.to_dict()))  # tuples as the file's lists
+        if recorded is not None and json.loads(json.dumps(recorded)) != want:
+            raise ConfigError(
+                f"{path}: collected with other trial parameters than trials.params; "
+                "collect the trials instead (trials.shipped = 'never')"
+            )
+        if cfg.trials.max_trials is not None:
+            ts = ts.subset(np.arange(min(cfg.trials.max_trials, len(ts))))
+        t0 = time.perf_counter()
+        check = verify_trials(ts, world, n=cfg.trials.verify, params=res.trial_params, source=path)
+        write_trialset(folder / "trials.h5", ts)
+        return {
+            "n_trials": len(ts),
+            "success_rate": float(np.mean(ts.success)) if len(ts) else math.nan,
+            "shipped": str(path.name),
+            "verified": check["checked"],
+            "verify_max_time_diff_s": check["max_time_diff_s"],
+            "verify_seconds": time.perf_counter() - t0,
         }
 
     return cache.run("trials", inputs, compute)
@@ -218,11 +273,14 @@ def _stage_strips(
         "method": res.config.strip_method,
         "truth_strips": truth_strips_dir.name if truth_strips_dir is not None else None,
         "keep_settle_failed": res.config.trials.keep_settle_failed,
+        # the map's variance as a second channel, when a model of the study reads it
+        "variance": uses_variance(res),
+        "outputs": {"coverage": 1},
     }
 
     def compute(folder: Path):
         from locmap.heightmap import HeightMap
-        from traversability.data.collection import strips_from_trials
+        from traversability.data.collection import strip_measured_fraction, strips_from_trials
         from traversability.data.dataset_io import write_strip_dataset
         from traversability.data.geometry import count_unknown
         from traversability.data.trialset_io import read_trialset
@@ -238,14 +296,19 @@ def _stage_strips(
             localizer=label,
             workers=workers,
             keep_settle_failed=res.config.trials.keep_settle_failed,
+            variance=uses_variance(res),
         )
         seconds = time.perf_counter() - t0
         write_strip_dataset(folder / "strips.h5", ds)
+        measured = strip_measured_fraction(hm, ds.start_pose)
+        with open(folder / COVERAGE_FILE, "wb") as fh:
+            np.savez(fh, trial_id=np.asarray(ds.trial_id, np.int64), measured_fraction=measured)
         unknown = count_unknown(ds.strips) if len(ds) else np.zeros(0)
         out = {
             "n": len(ds),
             "seconds": seconds,
             "unknown_fraction": float(np.mean(unknown) / (170 * 80)) if len(ds) else math.nan,
+            "measured_fraction": float(np.mean(measured)) if len(ds) else math.nan,
         }
         if truth_strips_dir is not None:
             from traversability.data.dataset_io import read_strip_dataset
@@ -254,6 +317,16 @@ def _stage_strips(
         return out
 
     return cache.run("strips", inputs, compute)
+
+
+#: Per strip: ``trial_id`` and ``measured_fraction``, the fraction of its cells the map
+#: measured (not hole-filled).
+COVERAGE_FILE = "coverage.npz"
+
+
+def uses_variance(res: _Resolved) -> bool:
+    """Whether a model of the study reads the map's variance channel."""
+    return any(getattr(cfg, "use_variance", False) for cfg in res.train.values())
 
 
 def strip_errors(strips: np.ndarray, truth, *, min_known: float = 0.5) -> dict:
@@ -328,17 +401,26 @@ def _stage_model(
         # test strips are scored averaged with their mirror images (traversability.train.
         # predict); part of the key, so that rows cached before that change are not reused
         "scoring": {"mirror_average": True},
+        # predictions.npz holds the per-test-strip outputs (for the study's intervals)
+        "outputs": {"predictions": 1},
     }
 
     def compute(folder: Path):
         from traversability.data.dataset_io import read_strip_dataset
-        from traversability.learn.scoring import evaluate
+        from traversability.learn.scoring import evaluate, predict
         from traversability.learn.train import train_model
 
         ds = read_strip_dataset(strips_dir / "strips.h5")
         train_idx, test_idx = _split(ds, res.config)
         result = train_model(ds, cfg, folder, train_idx=train_idx, progress=False)
         row = evaluate(result.model, ds, test_idx, mirror_average=True)
+        out = predict(result.model, ds, test_idx, mirror_average=True)
+        key = "score" if cfg.task == "classification" else "time_s"
+        kept = {key: out}
+        if cfg.task == "classification":
+            kept["pred"] = (out > 0.5).astype(np.float64)  # evaluate's hard decision
+        save_predictions(folder / PREDICTIONS_FILE, ds.subset(test_idx),
+                         {_pred_key(label, "trained", cfg.task): kept})  # fmt: skip
         row["model"] = label
         row["training"] = result.summary()
         return _jsonable(row)
@@ -352,6 +434,7 @@ def _stage_baselines(cache: StageCache, strips_dir: Path, seed: int, res: _Resol
         "methods": list(res.config.baselines),
         "split": _split_inputs(res.config),
         "seed": seed,
+        "outputs": {"predictions": 1},
     }
 
     def compute(folder: Path):
@@ -366,10 +449,64 @@ def _stage_baselines(cache: StageCache, strips_dir: Path, seed: int, res: _Resol
             methods=tuple(res.config.baselines),
             random_state=seed,
             progress=False,
+            keep_predictions=True,
         )
+        kept = {_pred_key(r["model"], r["fit"], r["task"]): r.pop("predictions") for r in rows}
+        save_predictions(folder / PREDICTIONS_FILE, ds.subset(test_idx), kept)
         return _jsonable(rows)
 
     return cache.run("baselines", inputs, compute)
+
+
+# ------------------------------------------------------------------------- the predictions
+
+#: The per-test-strip outputs of a model or baseline stage.
+PREDICTIONS_FILE = "predictions.npz"
+
+
+def _pred_key(method: str, fit: str, task: str) -> str:
+    return f"{method}|{fit}|{task}"
+
+
+def save_predictions(path: Path, test, kept: dict[str, dict]) -> None:
+    """Write the per-test-strip outputs of a stage beside the test part's labels.
+
+    Arrays: ``trial_id``, ``success`` and ``time_s`` of the test strips, and
+    ``<method>|<fit>|<task>|<output>`` for every output of ``kept``.
+    """
+    arrays = {
+        "trial_id": np.asarray(test.trial_id, np.int64),
+        "success": np.asarray(test.success, bool),
+        "time_s": np.asarray(test.time_s, np.float64),
+    }
+    for key, outputs in kept.items():
+        for name, values in outputs.items():
+            v = np.asarray(values, np.float64)
+            if v.shape != arrays["trial_id"].shape:
+                raise ConfigError(f"{path}: {key}|{name} has {v.shape} values for "
+                                  f"{arrays['trial_id'].shape} test strips")  # fmt: skip
+            arrays[f"{key}|{name}"] = v
+    with open(path, "wb") as fh:
+        np.savez(fh, **arrays)
+
+
+_LABELS = ("trial_id", "success", "time_s")
+
+
+def load_predictions(path: Path) -> tuple[dict, dict[tuple[str, str, str], dict]]:
+    """The inverse of :func:`save_predictions` (no pickles).
+
+    Returns the labels and the outputs by ``(method, fit, task)``.
+    """
+    out: dict[tuple[str, str, str], dict] = {}
+    with np.load(path, allow_pickle=False) as z:
+        labels = {k: z[k] for k in _LABELS}
+        for name in z.files:
+            if name in _LABELS:
+                continue
+            method, fit, task, output = name.rsplit("|", 3)
+            out.setdefault((method, fit, task), {})[output] = z[name]
+    return labels, out
 
 
 # ------------------------------------------------------------------------------ the chains

@@ -535,3 +535,14 @@ def test_run_config_validation():
     with pytest.raises(ConfigError, match="workers"):
         from_dict(RunConfig, {"workers": 0}, source="r.toml")
     assert from_dict(RunConfig, {"scheduler": "tcp://h:1"}).scheduler == "tcp://h:1"
+
+
+def test_dotted_override_into_a_plain_dict_field_keeps_its_other_keys():
+    from locmap.study.config import StudyConfig
+
+    cfg = StudyConfig(explore={"lane_spacing_m": 3.0, "survey": {"enabled": True, "x": 1}})
+    got = replace(cfg, **{"explore.lane_spacing_m": 1.5, "explore.survey.x": 2})
+    assert got.explore == {"lane_spacing_m": 1.5, "survey": {"enabled": True, "x": 2}}
+    assert cfg.explore["survey"]["x"] == 1  # the original is untouched
+    # a mapping given as the value replaces the field
+    assert replace(cfg, explore={"mode": "kinematic"}).explore == {"mode": "kinematic"}

@@ -43,6 +43,7 @@ def tiny_study(**kw) -> StudyConfig:
         models=(ModelSpec("compact", train={"epochs": 1, "batch_size": 8}),),
         baselines=("max-height",),
         workers=1,
+        true_map=False,
     )
     return replace(base, **kw) if kw else base
 
@@ -117,6 +118,99 @@ def test_outputs_carry_config_summary_and_plots(tiny):
     # every stage folder records what made it
     rec = next((root / "cache" / "localize").glob("*/_stage.json"))
     assert '"name"' in rec.read_text()
+
+
+def test_intervals_agree_with_the_table_and_are_written(tiny):
+    root, first, again = tiny
+    out = root / "tiny"
+    table = {(r["localizer"], r["method"], r["fit"]): r for r in first.rows}
+    iv = first.intervals
+    assert len(iv["rows"]) == len(table)
+    for r in iv["rows"]:
+        t = table[(r["localizer"], r["method"], r["fit"])]
+        # the point estimates are the table's scores (one seed: the same number)
+        for k in ("accuracy", "auc", "time_rmse_s"):
+            if t[k] is None or not math.isfinite(t[k]):  # e.g. an AUC with one class
+                assert not math.isfinite(r[k]), k
+                continue
+            assert r[k] == pytest.approx(t[k], abs=1e-9), k
+            assert r[f"{k}_low"] <= r[k] + 1e-12 <= r[f"{k}_high"] + 2e-12
+        assert r["n_test"] == t["n_test"]
+        # the ground-truth and perturbed maps are hole-filled nowhere they measured: 0..n
+        assert 0 <= r["n_covered"] <= r["n_test"]
+    for name in ("intervals.csv", "gaps.csv", "budgets.csv", "headline.txt"):
+        assert (out / name).is_file(), name
+    assert first.headlines and first.headlines[0].startswith("tiny-v0: compact CNN")
+    assert (out / "headline.txt").read_text() == "".join(h + "\n" for h in first.headlines)
+    assert (out / "scores_vs_ate_tiny-v0.png").stat().st_size > 10_000
+    assert "95 % intervals" in (out / "summary.md").read_text()
+    # the bootstrap is seeded: a re-run writes the same bytes
+    assert repr(again.intervals["rows"]) == repr(iv["rows"])  # repr: NaN equals NaN
+
+
+def test_variance_channel_end_to_end(tmp_path):
+    """A CNN that reads the map's variance as a second channel, beside the height-only one."""
+    models = (
+        ModelSpec("compact", tasks=("classification",), train={"epochs": 1, "batch_size": 8}),
+        ModelSpec("compact", label="compact+var", tasks=("classification",),
+                  train={"epochs": 1, "batch_size": 8, "use_variance": True}),
+    )  # fmt: skip
+    cfg = tiny_study(
+        localizers=(LocalizerSpec("large", "perturbed-truth", LARGE),),
+        true_map=True,
+        models=models,
+        baselines=(),
+        n_boot=100,
+    )
+    res = run_study(cfg, tmp_path, progress=False)
+    rows = {(r["localizer"], r["method"]): r for r in res.rows}
+    assert set(rows) == {(m, c) for m in ("true-map", "large") for c in ("compact", "compact+var")}
+    for r in rows.values():
+        assert 0.0 <= r["accuracy"] <= 1.0
+    # the variance channel's model is the one with two input channels
+    from traversability.data.dataset_io import read_strip_dataset
+
+    strips = next((tmp_path / "cache" / "strips").glob("*/strips.h5"))
+    ds = read_strip_dataset(strips)
+    assert ds.variance is not None and ds.variance.shape == ds.strips.shape
+    assert np.all(ds.variance >= 0)
+    recs = [p.read_text() for p in (tmp_path / "cache" / "model").glob("*/_stage.json")]
+    assert sum('"use_variance": true' in r for r in recs) == 2  # one per map
+
+
+@pytest.mark.parametrize(
+    "change, match",
+    [({"n_boot": 10}, "n_boot"), ({"coverage_threshold": 1.5}, "coverage_threshold")],
+)
+def test_bad_interval_settings_fail_before_any_work(tmp_path, change, match):
+    with pytest.raises(ConfigError, match=match):
+        run_study(tiny_study(**change), tmp_path, progress=False)
+    assert not (tmp_path / "cache").exists()
+
+
+def test_a_given_trial_file_is_verified_and_gives_the_same_table(tiny, tmp_path):
+    root, first, _ = tiny
+    trials = next((root / "cache" / "trials").glob("*/trials.h5"))
+    cfg = replace(tiny_study(), **{"trials.file": str(trials), "trials.verify": 2})
+    res = run_study(cfg, tmp_path, progress=False)
+    assert repr(res.rows) == repr(first.rows)
+    rec = next((tmp_path / "cache" / "trials").glob("*/_stage.json")).read_text()
+    assert '"verified"' in rec
+
+
+@pytest.mark.parametrize(
+    "change, match",
+    [
+        ({"trials.shipped": "always"}, "no shipped trial set for world 'tiny-v0'"),
+        ({"trials.shipped": "sometimes"}, r"shipped.*sometimes"),
+        ({"trials.file": "/no/such/trials.h5"}, "trials.file"),
+        ({"trials.verify": -1}, "trials.verify"),
+    ],
+)
+def test_bad_trial_sources_fail_before_any_work(tmp_path, change, match):
+    with pytest.raises(ConfigError, match=match):
+        run_study(replace(tiny_study(), **change), tmp_path, progress=False)
+    assert not (tmp_path / "cache").exists()
 
 
 def test_changing_one_localizer_recomputes_only_its_chain(tiny, tmp_path):

@@ -133,7 +133,9 @@ def trials_world(trialset: TrialSet, world: Any = None):
 
 
 def plan_world(world: Any, *, max_trials: int | None = None) -> list[TrialSpec]:
-    """The world's trial plan (4 m cells, 8 headings, 4 on mars), optionally its first trials.
+    """The world's trial plan (``plan_cell_m`` cells, 4 m; 8 headings, 4 on mars).
+
+    Optionally only its first trials.
 
     Parameters
     ----------
@@ -149,7 +151,11 @@ def plan_world(world: Any, *, max_trials: int | None = None) -> list[TrialSpec]:
     from traversability.data.plan import headings_for_world, plan_trials
 
     terrain = get_terrain(world)
-    specs = plan_trials(terrain.extent, n_headings=headings_for_world(terrain.spec.id))
+    specs = plan_trials(
+        terrain.extent,
+        n_headings=headings_for_world(terrain.spec.id),
+        cell_size=terrain.spec.plan_cell_m,
+    )
     if max_trials is not None:
         if isinstance(max_trials, bool) or not isinstance(max_trials, int) or max_trials < 1:
             raise InputError(f"max_trials: expected an integer >= 1, got {max_trials!r}")
@@ -248,6 +254,7 @@ def strips_from_trials(
     localizer: str = "",
     workers: int = 1,
     keep_settle_failed: bool = False,
+    variance: bool = False,
 ):
     """Cut the strip of every driven trial from a height map, with the trial's label.
 
@@ -267,6 +274,10 @@ def strips_from_trials(
         Processes for the Clough-Tocher path.
     keep_settle_failed : bool
         Keep the starts that never settled, as negatives (cut at the planned pose).
+    variance : bool
+        Also cut the map's ``variance`` layer (bilinear, m^2) into ``StripDataset.variance``,
+        the CNN's optional second channel; a map without one (the world's truth) is known
+        exactly, variance 0.
 
     Returns
     -------
@@ -288,6 +299,16 @@ def strips_from_trials(
         strips = cut_strips(height_map, trialset.start_pose, method, workers=workers)
     else:
         strips = np.zeros((0, 170, 80), np.float32)
+    var = None
+    if variance:
+        layer = height_map.layers.get("variance")
+        if layer is None:
+            var = np.zeros(strips.shape, np.float32)
+        elif n:
+            var_map = HeightMap(layer, height_map.origin_xy, height_map.resolution)
+            var = np.maximum(cut_strips(var_map, trialset.start_pose, "bilinear"), 0.0)
+        else:
+            var = np.zeros(strips.shape, np.float32)
     time_s = np.where(trialset.success, trialset.time_s, np.nan).astype(np.float32)
     return StripDataset(
         strips=strips,
@@ -301,5 +322,37 @@ def strips_from_trials(
         world_id=trialset.world_id,
         map_id=map_id,
         localizer=localizer,
+        variance=var,
         extra={"method": method},
     )
+
+
+def strip_measured_fraction(height_map: Any, start_pose: np.ndarray) -> np.ndarray:
+    """Per strip, the fraction of its cells the map measured (not hole-filled, not unknown).
+
+    A built map fills the cells no frame saw (``filled`` layer); a model sees those as
+    smooth facets, so the fraction is the confounder the study controls for (strips above a
+    coverage threshold are scored apart). Bilinear: a strip cell counts as measured when
+    the four map cells around it are.
+
+    Parameters
+    ----------
+    height_map : HeightMap
+    start_pose : (N, 3) float
+        The strips' start poses (``StripDataset.start_pose``).
+
+    Returns
+    -------
+    (N,) float64 in [0, 1]
+    """
+    from locmap.heightmap import HeightMap
+    from traversability.data.strips import cut_strips
+
+    pose = np.asarray(start_pose, np.float64).reshape(-1, 3)
+    if len(pose) == 0:
+        return np.zeros(0)
+    filled = height_map.layers.get("filled")
+    z = height_map.z if filled is None else np.where(filled, np.nan, height_map.z)
+    measured = HeightMap(np.asarray(z, np.float32), height_map.origin_xy, height_map.resolution)
+    strips, unknown = cut_strips(measured, pose, "bilinear", return_counts=True)
+    return 1.0 - np.asarray(unknown, np.float64) / (strips.shape[1] * strips.shape[2])

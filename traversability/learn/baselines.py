@@ -542,6 +542,7 @@ def run_baselines(
     roughness_params: RoughnessParams | None = None,
     upd_max_iter: int = 200,
     progress: bool | None = None,
+    keep_predictions: bool = False,
 ) -> list[dict]:
     """Fit every baseline the thesis' two ways and score it on ``test``.
 
@@ -560,7 +561,12 @@ def run_baselines(
         :func:`traversability.learn.report.classification_metrics` or
         ``regression_metrics``, the fit time ``fit_s``, the prediction rate
         ``strips_per_s`` (features included) and, where a fallback was taken, ``notes``
-        (list of str).
+        (list of str). With ``keep_predictions`` each row also holds ``predictions``, the
+        per-test-strip outputs in ``test``'s order (float64 arrays): ``score`` (the decision
+        value) and ``pred`` (the hard decision, 0/1) for classification, ``time_s`` (the
+        predicted time of every test strip, failures included) for regression; NaN where a
+        regression had nothing to fit. For intervals over the test strips
+        (:mod:`locmap.study.intervals`).
 
     Raises
     ------
@@ -609,6 +615,7 @@ def run_baselines(
                     notes.append(f"no successful strip in the {lacking} part: no time regression")
                     metrics = regression_metrics(np.zeros(0), np.zeros(0))
                     fit_s, pred_s = 0.0, 0.0
+                    kept = {"time_s": np.full(len(test), np.nan)}
                 elif task == "classification":
                     est.fit(src_f, src.success)
                     fit_s = time.perf_counter() - t1
@@ -617,6 +624,8 @@ def run_baselines(
                     pred = est.predict(f_test)
                     pred_s = (time.perf_counter() - t2) / max(len(test), 1)
                     metrics = classification_metrics(test.success, score, pred=pred)
+                    kept = {"score": np.asarray(score, np.float64),
+                            "pred": np.asarray(pred, bool).astype(np.float64)}  # fmt: skip
                 else:
                     ok_src, ok_test = src.success, test.success
                     est.fit(src_f[ok_src], src.time_s[ok_src])
@@ -625,6 +634,12 @@ def run_baselines(
                     pred = est.predict(f_test[ok_test])
                     pred_s = (time.perf_counter() - t2) / max(int(ok_test.sum()), 1)
                     metrics = regression_metrics(test.time_s[ok_test], pred)
+                    # every test strip, failures too (a predicted time exists for each)
+                    kept = (
+                        {"time_s": np.asarray(est.predict(f_test), np.float64)}
+                        if keep_predictions
+                        else {}
+                    )
                 if getattr(est, "note_", None):
                     notes.append(est.note_)
                 row = {
@@ -639,6 +654,8 @@ def run_baselines(
                 }
                 if notes:
                     row["notes"] = notes
+                if keep_predictions:
+                    row["predictions"] = kept
                 rows.append(row)
         bar.update(1)
     bar.close()
