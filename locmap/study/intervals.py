@@ -22,10 +22,11 @@ Every model and baseline stage keeps its outputs on each test strip
   reference level, not a point of the curve), each score is fitted linearly in
   ``log10(max(ATE, ATE_FLOOR_M))``; a method's budget to a level is the ATE at which its
   fitted score reaches that level: the CNN's to the best baseline's score on the reference
-  map (the true map, else the ground-truth localizer's map), and each method's to the
-  trivial reference (always traversable, AUC 0.5, predicting the mean time). Its interval
-  refits in every replicate; ``inf`` means the fit never gets there (not decreasing), a
-  budget above the largest ATE of the study is flagged as extrapolated.
+  map (the true map, else the ground-truth localizer's map) and, beside the true map, on the
+  ground-truth localizer's map (the same exploration without localization error), and each
+  method's to the trivial reference (always traversable, AUC 0.5, predicting the mean
+  time). Its interval refits in every replicate; ``inf`` means the fit never gets there
+  (not decreasing), a budget above the largest ATE of the study is flagged as extrapolated.
 
 Numpy and scipy only; this is the study layer, so it may know the stage files.
 """
@@ -40,6 +41,9 @@ import numpy as np
 
 from locmap.errors import InputError
 from locmap.study.config import TRUE_MAP as TRUE_MAP_LABEL
+
+#: The ground-truth localizer's label: its map is the exploration without localization error.
+GROUND_TRUTH = "ground-truth"
 
 __all__ = [
     "ATE_FLOOR_M",
@@ -250,9 +254,10 @@ def study_intervals(
     -------
     dict
         ``rows`` (one per world, map, method and fit), ``gaps`` (per world, map and
-        metric), ``budgets`` (per world, metric and method) and ``worlds`` (per world: the
-        number of test strips, the references, the Spearman correlations of the CNN's
-        scores with the ATE, the headline).
+        metric), ``model_gaps`` (every further CNN minus the first, per map and metric, with
+        its paired interval; better = positive), ``budgets`` (per world, metric and method)
+        and ``worlds`` (per world: the number of test strips, the references, the Spearman
+        correlations of the CNN's scores with the ATE, the headline).
     """
     from scipy.stats import spearmanr
 
@@ -261,7 +266,7 @@ def study_intervals(
     for o in outcomes:
         if o.get("predictions"):
             by_world.setdefault(o["key"]["world"], []).append(o)
-    rows, gaps, budgets, worlds = [], [], [], {}
+    rows, gaps, budgets, worlds, model_gaps = [], [], [], {}, []
     for world, outs in by_world.items():
         labels, groups = _load_world(outs, coverage_threshold)
         y = labels["success"].astype(bool)
@@ -351,6 +356,28 @@ def study_intervals(
                         entry["ratio"] = b["point"][metric] / cp if cp > 0 else math.nan
                         entry["ratio_low"], entry["ratio_high"] = _percentiles(ratio_b, confidence)
                     gaps.append(entry)
+        # every further CNN against the first (e.g. with the variance channel against the
+        # height-only one), paired on the same draws, for the tasks both have
+        for loc in maps:
+            first = (loc, cnns[0], "trained") if cnns else None
+            for cnn in cnns[1:]:
+                ck = (loc, cnn, "trained")
+                if first not in reps or ck not in reps:
+                    continue
+                for metric, higher in METRICS.items():
+                    a, b = reps[ck], reps[first]
+                    if metric not in a["point"] or metric not in b["point"]:
+                        continue
+                    sign = 1.0 if higher else -1.0
+                    lo, hi = _percentiles(
+                        sign * (a["boot"][metric] - b["boot"][metric]), confidence
+                    )
+                    model_gaps.append({
+                        "world": world, "localizer": loc, "ate_rmse_m": a["ate"], "metric": metric,
+                        "model": cnn, "against": cnns[0],
+                        "gap": sign * (a["point"][metric] - b["point"][metric]),
+                        "gap_low": lo, "gap_high": hi,
+                    })  # fmt: skip
         info = {"n_test": n, "always_positive": always, "predict_mean_time_rmse_s": mean_t,
                 "reference": ref, "seeds": seeds}  # fmt: skip
         max_ate = max((reps[gk]["ate"] for gk in reps), default=math.nan)
@@ -372,6 +399,17 @@ def study_intervals(
                 targets = [("trivial", trivial[metric], None)]
                 if fit == "trained" and bl:
                     targets.insert(0, ("best_baseline_true_map", level_bl, level_bl_b))
+                    # the same exploration without localization error: what the localizer
+                    # alone may cost before the CNN is no better than the baseline there
+                    gt_bl = best.get((GROUND_TRUTH, metric))
+                    if (
+                        ref == TRUE_MAP_LABEL
+                        and gt_bl
+                        and (GROUND_TRUTH, gt_bl, "ordinary") in reps
+                    ):
+                        g = reps[(GROUND_TRUTH, gt_bl, "ordinary")]
+                        targets.insert(1, ("best_baseline_ground_truth_map", g["point"][metric],
+                                           g["boot"][metric]))  # fmt: skip
                 for target, level, level_b in targets:
                     a, b, budget = fit_budget(ates, vals, level, higher_is_better=higher)
                     ab = np.stack([reps[k]["ate_b"] for k in keys], 1)
@@ -401,7 +439,9 @@ def study_intervals(
                 info[f"spearman_{cnn}_{metric}_vs_ate"] = rho
         info["headline"] = headline(world, rows, gaps, ref)
         worlds[world] = info
-    return {"rows": rows, "gaps": gaps, "budgets": budgets, "worlds": worlds}
+    return {
+        "rows": rows, "gaps": gaps, "budgets": budgets, "worlds": worlds, "model_gaps": model_gaps
+    }  # fmt: skip
 
 
 def _reference(maps: list[str], reps: dict, reference: str) -> str | None:

@@ -574,15 +574,32 @@ def intervals_markdown(intervals: dict, config) -> str:
                 "",
             ]
             for b in bud:
-                target = (
-                    f"the best baseline's {info['reference']} level {b['level']:.3f}"
-                    if b["target"] == "best_baseline_true_map"
-                    else f"the trivial level {b['level']:.3f}"
-                )
+                target = {
+                    "best_baseline_true_map": f"the best baseline's {info['reference']} level",
+                    "best_baseline_ground_truth_map": "the best baseline's ground-truth-map level",
+                }.get(b["target"], "the trivial level") + f" {b['level']:.3f}"
                 lines.append(
                     f"- {b['method']} ({b['fit']}), {_METRIC_NAMES[b['metric']]} to {target}: "
                     f"{_budget_text(b)}"
                 )
+        mg = [g for g in intervals.get("model_gaps", []) if g["world"] == world]
+        if mg:
+            lines += [
+                "",
+                "Each further CNN minus the first on the same map (paired; > 0: better):",
+                "",
+            ]
+            lines += ["| map | model | against | accuracy [pts] | AUC | time RMSE [s] |",
+                      "|---|---|---|---|---|---|"]  # fmt: skip
+            pairs = list(dict.fromkeys((g["localizer"], g["model"], g["against"]) for g in mg))
+            for loc, model, against in pairs:
+                cells = [loc, model, against]
+                for metric, scale, digits in (("accuracy", 100, 1), ("auc", 1, 3),
+                                              ("time_rmse_s", 1, 3)):  # fmt: skip
+                    g = next((g for g in mg if (g["localizer"], g["model"], g["metric"])
+                              == (loc, model, metric)), None)  # fmt: skip
+                    cells.append(_ci(g, "gap", scale, digits) if g else "-")
+                lines.append("| " + " | ".join(cells) + " |")
         lines += ["", f"**{info['headline']}**", ""]
         out.append("\n".join(lines))
     return "\n".join(out)
@@ -592,8 +609,8 @@ def write_interval_plots(out: Path, intervals: dict) -> dict:
     """``scores_vs_ate_<world>.png``: accuracy, AUC and time RMSE against ATE with intervals.
 
     Per panel the CNN(s) and the best ordinary baseline of the reference map, with 95 %
-    interval bars, their fitted budget lines, the best baseline's reference level and the
-    trivial reference.
+    interval bars (the reference map a star at the ATE floor), their fitted budget lines,
+    the best baseline's reference level and the trivial reference.
     """
     from locmap.study.intervals import ATE_FLOOR_M, METRICS
 
@@ -622,12 +639,18 @@ def write_interval_plots(out: Path, intervals: dict) -> dict:
                 )  # fmt: skip
                 if not pts:
                     continue
+                ref_pts = [
+                    (ATE_FLOOR_M, r[metric]) for r in wrows
+                    if r["method"] == method and r["fit"] == fit and r["localizer"] == ref
+                ]  # fmt: skip
                 x, y, lo, hi = (np.array(v, float) for v in zip(*pts, strict=True))
                 yerr = np.vstack([np.maximum(y - lo, 0), np.maximum(hi - y, 0)])
                 yerr = np.nan_to_num(yerr)
                 name = method if fit == "trained" else f"{method} (best baseline)"
                 color = f"C{i}"
                 ax.errorbar(x, y, yerr=yerr, fmt="o", ms=4, capsize=3, color=color, label=name)
+                for xr, yr in ref_pts:  # the reference map (the true map) as a star
+                    ax.plot([xr], [yr], "*", ms=11, color=color, mec="k", mew=0.5)
                 b = next(
                     (b for b in intervals["budgets"]
                      if b["world"] == world and b["metric"] == metric

@@ -471,7 +471,10 @@ def _write_outputs(
             study_report.write_csv(staged.file(files["table"]), rows, TABLE_COLUMNS)
             files["timings"] = out / "timings.csv"
             study_report.write_csv(staged.file(files["timings"]), timings)
-            for key, name in (("intervals", "rows"), ("gaps", "gaps"), ("budgets", "budgets")):
+            for key, name in (("intervals", "rows"), ("gaps", "gaps"), ("budgets", "budgets"),
+                              ("model_gaps", "model_gaps")):  # fmt: skip
+                if key == "model_gaps" and not intervals[name]:
+                    continue
                 files[key] = out / f"{key}.csv"
                 study_report.write_csv(staged.file(files[key]), intervals[name])
             files["headline"] = out / "headline.txt"

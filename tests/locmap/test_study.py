@@ -176,6 +176,16 @@ def test_variance_channel_end_to_end(tmp_path):
     assert np.all(ds.variance >= 0)
     recs = [p.read_text() for p in (tmp_path / "cache" / "model").glob("*/_stage.json")]
     assert sum('"use_variance": true' in r for r in recs) == 2  # one per map
+    # the variance model against the height-only one, paired, per map
+    mg = {(g["localizer"], g["metric"]): g for g in res.intervals["model_gaps"]}
+    iv = {(r["localizer"], r["method"]): r for r in res.intervals["rows"]}
+    for loc in ("true-map", "large"):
+        g = mg[(loc, "accuracy")]
+        assert g["model"] == "compact+var" and g["against"] == "compact"
+        want = iv[(loc, "compact+var")]["accuracy"] - iv[(loc, "compact")]["accuracy"]
+        assert g["gap"] == pytest.approx(want, abs=1e-12)
+        assert g["gap_low"] <= g["gap"] + 1e-12 and g["gap"] <= g["gap_high"] + 1e-12
+    assert (tmp_path / "tiny" / "model_gaps.csv").is_file()
 
 
 @pytest.mark.parametrize(

@@ -146,7 +146,7 @@ def test_seeds_average_and_budget_and_covered_strips(tmp_path):
     t = np.where(y, 5.0, np.nan)
     maps = {}
     # accuracy falls with the ATE: wrong on a share 0.05 + 0.1 * log10(ATE / 0.01)
-    for label, ate in (("true-map", 0.0), ("a", 0.1), ("b", 1.0)):
+    for label, ate in (("true-map", 0.0), ("ground-truth", 0.1), ("b", 1.0)):
         wrong = round(n * (0.05 + 0.1 * math.log10(max(ate, ATE_FLOOR_M) / ATE_FLOOR_M)))
         per = {}
         for seed in (0, 1, 2):
@@ -177,6 +177,10 @@ def test_seeds_average_and_budget_and_covered_strips(tmp_path):
     expect = ATE_FLOOR_M * 10 ** ((0.95 - y.mean()) / 0.1)
     assert b["budget_m"] == pytest.approx(expect, rel=0.1)
     assert b["budget_low_m"] <= b["budget_m"] <= b["budget_high_m"]
+    # beside the true map, the level of the same exploration without localization error
+    g = next(g for g in res["budgets"] if g["metric"] == "accuracy" and g["method"] == "cnn"
+             and g["target"] == "best_baseline_ground_truth_map")  # fmt: skip
+    assert g["level"] == pytest.approx(y.mean()) and g["budget_m"] == pytest.approx(b["budget_m"])
     w = res["worlds"]["w"]
     assert w["spearman_cnn_accuracy_vs_ate"] == pytest.approx(-1.0)
     assert "on the true map" in w["headline"] and "(b)" in w["headline"]
