@@ -317,7 +317,9 @@ def test_study_demo_toml_is_the_built_in_default():
     assert load_config(CONFIGS / "study-demo.toml", StudyConfig) == StudyConfig()
 
 
-@pytest.mark.parametrize("name", ["thesis-lunar", "thesis-mars", "study-full", "study-demo"])
+@pytest.mark.parametrize(
+    "name", ["thesis-lunar", "thesis-mars", "study-full", "study-demo", "study-lunar-v2-1seed"]
+)
 def test_shipped_study_configs_resolve(name):
     cfg = load_config(CONFIGS / f"{name}.toml", StudyConfig)
     assert cfg.name == name
@@ -328,9 +330,13 @@ def test_shipped_study_configs_resolve(name):
         assert {"resnet50", "resnetv2_50", "inception_v3", "inception_resnet_v2"} <= models
         assert len(res.train) == 2 * len(cfg.models)
     if name == "study-full":
-        from locmap.localization import available_localizers
-
-        assert {s.name for s in cfg.localizers} == set(available_localizers())
+        # issue 21's thesis-scale study: both calibrated worlds, the true map, a dial of at
+        # least five levels, every SLAM filter but FastSLAM 1.0, two RSSI methods, 3 seeds
+        names = [s.name for s in cfg.localizers]
+        assert cfg.true_map and set(cfg.worlds) == {"lunar-v2", "mars-v2"} and len(cfg.seeds) == 3
+        assert names.count("perturbed-truth") >= 5
+        assert {"ground-truth", "dead-reckoning", "ekf-slam", "fastslam2", "isam2"} <= set(names)
+        assert sum(n.startswith("rssi-") for n in names) >= 2
 
 
 def test_strip_errors_closed_form():
