@@ -318,7 +318,15 @@ def test_study_demo_toml_is_the_built_in_default():
 
 
 @pytest.mark.parametrize(
-    "name", ["thesis-lunar", "thesis-mars", "study-full", "study-demo", "study-lunar-v2-1seed"]
+    "name",
+    [
+        "thesis-lunar",
+        "thesis-mars",
+        "study-full",
+        "study-demo",
+        "study-lunar-v2-1seed",
+        "study-mars-v2-1seed",
+    ],
 )
 def test_shipped_study_configs_resolve(name):
     cfg = load_config(CONFIGS / f"{name}.toml", StudyConfig)
