@@ -280,6 +280,7 @@ def study_intervals(
         reps: dict[tuple, dict] = {}
         for gk, g in groups.items():
             have = [s for s in seeds if s in g.pred or s in g.time]
+            w_have = weights[:, [seeds.index(s) for s in have]]  # draw counts of its seeds
             point, boot, cpoint, cboot = {}, {}, {}, {}
             for mask_name, p_out, b_out in (("all", point, boot), ("covered", cpoint, cboot)):
                 p_seed, b_seed = {}, {}
@@ -290,16 +291,14 @@ def study_intervals(
                 for metric in METRICS:
                     if not all(metric in p_seed[s] for s in have) or not have:
                         continue
-                    w_b = weights[:, [seeds.index(s) for s in have]]
                     p_out[metric] = float(
                         _over_seeds(
                             {s: p_seed[s][metric] for s in have}, np.ones((1, len(have))), have
                         )[0]
                     )
-                    b_out[metric] = _over_seeds({s: b_seed[s][metric] for s in have}, w_b, have)
+                    b_out[metric] = _over_seeds({s: b_seed[s][metric] for s in have}, w_have, have)
             ate = float(np.mean([g.ate[s] for s in have])) if have else math.nan
-            ate_b = (weights[:, [seeds.index(s) for s in have]] @ np.array([g.ate[s] for s in have])
-                     ) / weights[:, [seeds.index(s) for s in have]].sum(1)  # fmt: skip
+            ate_b = (w_have @ np.array([g.ate[s] for s in have])) / w_have.sum(1)
             reps[gk] = {"point": point, "boot": boot, "ate": ate, "ate_b": ate_b}
             row = {
                 "world": world, "localizer": g.localizer, "family": g.family,
