@@ -24,6 +24,7 @@ This module and :mod:`locmap.cli` are the only places that know every domain pac
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 import time
@@ -118,6 +119,31 @@ class _Chain:
     cache_root: str
     resolved: _Resolved
     torch_threads: int | None
+
+
+@dataclass(frozen=True)
+class _ExploreTask:
+    """The exploration log of one (world, seed), run on a worker."""
+
+    world: str
+    seed: int
+    cache_root: str
+    resolved: _Resolved
+    progress: bool
+
+
+def _run_task(task: "_Chain | _ExploreTask") -> dict:
+    """One task of :func:`run_study`'s rounds: an exploration or a chain."""
+    if isinstance(task, _Chain):
+        return _run_chain(task)
+    cache = StageCache(task.cache_root)
+    explore_dir = _stage_explore(cache, task.world, task.seed, task.resolved, task.progress)
+    return {
+        "explore_dir": str(explore_dir),
+        "hits": dict(cache.hits),
+        "misses": dict(cache.misses),
+        "seconds": dict(cache.seconds),
+    }
 
 
 def _run_chain(chain: _Chain) -> dict:
@@ -376,11 +402,6 @@ def run_study(
             "explore": {},
         }
         for seed in config.seeds:
-            explore_dir = None
-            if config.localizers:
-                _say(show, f"[{config.name}] {world}: exploration, seed {seed}")
-                explore_dir = _stage_explore(cache, world, seed, res, show)
-                worlds_info[world]["explore"][seed] = explore_dir
             specs: list[LocalizerSpec | None] = [None] if config.true_map else []
             specs += list(config.localizers)
             for spec in specs:
@@ -389,7 +410,7 @@ def run_study(
                         world=world,
                         seed=seed,
                         spec=spec,
-                        explore_dir=str(explore_dir) if explore_dir else None,
+                        explore_dir=None,  # filled in once the exploration ran
                         trials_dir=str(trials_dir),
                         truth_dir=str(truth_dir),
                         truth_strips_dir=str(truth_strips_dir),
@@ -401,21 +422,64 @@ def run_study(
     hits.update(cache.hits)
     misses.update(cache.misses)
     stage_s: Counter = Counter(cache.seconds)
-    outcomes = map_tasks(
-        _run_chain,
-        chains,
+    # Two rounds through the workers. First every (world, seed) exploration, beside the
+    # true-map chains (they need none): the explorations then run side by side instead of
+    # one after the other in this process, with the workers left idle (on lunar-v2 with 3
+    # seeds: 3 x 333 s on one core of two). Then the localizer chains, which read them.
+    explores = [
+        _ExploreTask(world, seed, str(cache.root), res, show and serial)
+        for world in config.worlds
+        for seed in config.seeds
+        if config.localizers
+    ]
+    first = [i for i, c in enumerate(chains) if c.spec is None]
+    second = [i for i, c in enumerate(chains) if c.spec is not None]
+    if explores:
+        _say(show, f"[{config.name}] exploration ({len(explores)} logs) and the true maps")
+    done = map_tasks(
+        _run_task,
+        explores + [chains[i] for i in first],
         workers=config.workers,
         scheduler=config.scheduler,
         progress=show,
-        desc=f"{config.name}: localize, map, train",
+        desc=f"{config.name}: explore, true map",
     )
+    explore_dirs = {}
+    for task, o in zip(explores, done):
+        explore_dirs[(task.world, task.seed)] = o["explore_dir"]
+        worlds_info[task.world]["explore"][task.seed] = Path(o["explore_dir"])
+    outcomes: list = [None] * len(chains)
+    for i, o in zip(first, done[len(explores):]):
+        outcomes[i] = o
+    for i in second:
+        chains[i] = dataclasses.replace(
+            chains[i], explore_dir=explore_dirs[(chains[i].world, chains[i].seed)]
+        )
+    for i, o in zip(
+        second,
+        map_tasks(
+            _run_task,
+            [chains[i] for i in second],
+            workers=config.workers,
+            scheduler=config.scheduler,
+            progress=show,
+            desc=f"{config.name}: localize, map, train",
+        ),
+    ):
+        outcomes[i] = o
+    for o in done:
+        hits.update(o["hits"])
+        misses.update(o["misses"])
+        stage_s.update(o["seconds"])
+    for i in second:
+        o = outcomes[i]
+        hits.update(o["hits"])
+        misses.update(o["misses"])
+        stage_s.update(o["seconds"])
     rows, timings = [], []
     for o in outcomes:
         rows.extend(o["rows"])
         timings.append(o["timings"])
-        hits.update(o["hits"])
-        misses.update(o["misses"])
-        stage_s.update(o["seconds"])
     rows = [{c: r.get(c) for c in TABLE_COLUMNS} for r in rows]
     _say(show, f"[{config.name}] intervals ({config.n_boot} bootstrap replicates)")
     t_iv = time.perf_counter()

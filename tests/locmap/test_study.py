@@ -454,6 +454,21 @@ def test_parallel_workers_give_the_serial_table(tiny, tmp_path):
     assert res.rows == first.rows
 
 
+def test_two_rounds_keep_the_rows_in_chain_order(tmp_path):
+    # explorations and true-map chains run in a first round, the localizer chains in a
+    # second: the table still lists world, seed, then the true map and the localizers
+    cfg = tiny_study(
+        seeds=(0, 1), true_map=True, localizers=(LocalizerSpec("small", "perturbed-truth", SMALL),)
+    )
+    serial = run_study(cfg, tmp_path / "serial", progress=False)
+    parallel = run_study(replace(cfg, workers=2), tmp_path / "parallel", progress=False)
+    assert parallel.rows == serial.rows
+    assert [(r["seed"], r["localizer"]) for r in serial.rows if r["fit"] == "trained"] == [
+        (0, "true-map"), (0, "small"), (1, "true-map"), (1, "small")
+    ]
+    assert parallel.cache_misses["explore"] == 2 and parallel.stage_seconds["explore"] > 0
+
+
 @pytest.mark.slow
 def test_dask_local_cluster_runs_the_chains(tiny, tmp_path):
     _, first, _ = tiny
