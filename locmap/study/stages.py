@@ -413,8 +413,8 @@ def _stage_model(
         ds = read_strip_dataset(strips_dir / "strips.h5")
         train_idx, test_idx = _split(ds, res.config)
         result = train_model(ds, cfg, folder, train_idx=train_idx, progress=False)
-        row = evaluate(result.model, ds, test_idx, mirror_average=True)
         out = predict(result.model, ds, test_idx, mirror_average=True)
+        row = evaluate(result.model, ds, test_idx, mirror_average=True, outputs=out)
         key = "score" if cfg.task == "classification" else "time_s"
         kept = {key: out}
         if cfg.task == "classification":

@@ -157,24 +157,45 @@ def predict(
 
 
 def evaluate(
-    net, ds: StripDataset, indices=None, *, device: str = "cpu", mirror_average: bool = True
+    net,
+    ds: StripDataset,
+    indices=None,
+    *,
+    device: str = "cpu",
+    mirror_average: bool = True,
+    outputs: np.ndarray | None = None,
 ) -> dict:
     """Scores of a trained net on rows of ``ds`` (its test part), as a report row.
 
     Classification: :func:`~traversability.learn.report.classification_metrics` (hard decision:
     probability > 0.5). Regression: :func:`~traversability.learn.report.regression_metrics` over
     the successful rows. ``mirror_average``: as :func:`predict`; the row records it.
+    ``outputs``: :func:`predict`'s outputs on ``indices`` made already (with the same
+    ``mirror_average``), so that a caller who keeps them does not run the net twice.
     """
     from traversability.learn.models import count_flops, count_params
     from traversability.learn.report import classification_metrics, regression_metrics
 
     idx = np.arange(len(ds)) if indices is None else np.asarray(indices, np.int64)
+    if outputs is not None:
+        outputs = np.asarray(outputs, np.float64)
+        if outputs.shape != idx.shape:
+            raise InputError(f"evaluate: {outputs.shape} outputs for {idx.shape} rows")
     if net.task == "classification":
-        prob = predict(net, ds, idx, device=device, mirror_average=mirror_average)
+        prob = (
+            predict(net, ds, idx, device=device, mirror_average=mirror_average)
+            if outputs is None
+            else outputs
+        )
         metrics = classification_metrics(ds.success[idx], prob)
     else:
-        ok = idx[ds.success[idx]]  # failures have no time to score
-        pred_s = predict(net, ds, ok, device=device, mirror_average=mirror_average)
+        ok_rows = ds.success[idx]  # failures have no time to score
+        ok = idx[ok_rows]
+        pred_s = (
+            predict(net, ds, ok, device=device, mirror_average=mirror_average)
+            if outputs is None
+            else outputs[ok_rows]
+        )
         metrics = regression_metrics(ds.time_s[ok], pred_s)
     return {
         "model": net.name,

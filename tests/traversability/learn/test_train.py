@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 import torch
 
-from locmap.errors import ConfigError, DatasetFormatError, NotAvailableError
+from locmap.errors import ConfigError, DatasetFormatError, InputError, NotAvailableError
 from traversability.data.dataset import stratified_split
 from traversability.learn.checkpoints import load_checkpoint, load_trained_model, save_checkpoint
 from traversability.learn.scoring import evaluate, predict
@@ -203,3 +203,10 @@ def test_mirror_average_is_the_mean_over_a_strip_and_its_mirror():
         np.testing.assert_allclose(predict(net, mirrored, te), both, rtol=1e-5, atol=1e-6)
         row = evaluate(net, ds, te, mirror_average=False)
         assert row["mirror_average"] is False and evaluate(net, ds, te)["mirror_average"]
+        # the outputs made already give the same row as the net's own pass
+        again = evaluate(net, ds, te, mirror_average=False, outputs=plain)
+        keys = ("accuracy", "auc") if task == "classification" else ("rmse_s", "mae_s", "n")
+        for k in keys:
+            assert again[k] == pytest.approx(row[k], rel=1e-6, abs=1e-9)
+        with pytest.raises(InputError, match="outputs"):
+            evaluate(net, ds, te, outputs=plain[:-1])
