@@ -27,6 +27,13 @@ Every model and baseline stage keeps its outputs on each test strip
   method's to the trivial reference (always traversable, AUC 0.5, predicting the mean
   time). Its interval refits in every replicate; ``inf`` means the fit never gets there
   (not decreasing), a budget above the largest ATE of the study is flagged as extrapolated.
+* **Curves.** Each score of the CNNs and of the reference map's best baseline as a line
+  against each error axis (:data:`CURVE_AXES`): ``log10(max(ATE, ATE_FLOOR_M))`` over the
+  localizers' maps as for the budget, and the height-map RMSE and the strip RMSE (offset
+  removed, :func:`locmap.study.stages.strip_errors`) in cm over every map, the true map at 0
+  included (those two measure what the exploration's holes cost as well). Per line: the
+  slope with its interval (refitted on every replicate, the errors averaged over the drawn
+  seeds) and the Spearman correlation of the points.
 
 Numpy and scipy only; this is the study layer, so it may know the stage files.
 """
@@ -47,15 +54,25 @@ GROUND_TRUTH = "ground-truth"
 
 __all__ = [
     "ATE_FLOOR_M",
+    "CURVE_AXES",
     "METRICS",
     "auc_matrix",
     "fit_budget",
+    "fit_slopes",
     "headline",
     "study_intervals",
 ]
 
 #: ATEs below this count as this in the budget fit (the true map's and ground truth's 0).
 ATE_FLOOR_M = 0.01
+
+#: The error axes of the fitted curves: the name in ``curves.csv`` and the table column
+#: (with the factor to the axis' unit) it is read from.
+CURVE_AXES: dict[str, tuple[str, float]] = {
+    "log10_ate_m": ("ate_rmse_m", 1.0),
+    "map_rmse_cm": ("map_rmse_m", 100.0),
+    "strip_rmse_cm": ("strip_rmse_m", 100.0),
+}
 
 #: Scores with intervals; ``True`` where higher is better.
 METRICS: dict[str, bool] = {"accuracy": True, "auc": True, "time_rmse_s": False}
@@ -101,6 +118,7 @@ class _Seeded:
     pred: dict  # seed -> (n,) 0/1
     time: dict  # seed -> (n,) predicted times
     covered: dict  # seed -> (n,) bool
+    errors: dict  # seed -> {CURVE_AXES name: the map's error on that axis}
 
 
 def _scores(g: _Seeded, seed, idx: np.ndarray, y: np.ndarray, t: np.ndarray, mask):
@@ -185,6 +203,31 @@ def fit_budget(ate_m, scores, level: float, *, higher_is_better: bool = True) ->
 # ------------------------------------------------------------------------------ the study
 
 
+def _map_errors(timings: dict) -> dict[str, float]:
+    """A chain's errors on the :data:`CURVE_AXES` (NaN where it has none)."""
+    out = {}
+    for axis, (column, factor) in CURVE_AXES.items():
+        v = timings.get(column)
+        v = math.nan if v is None else float(v)
+        out[axis] = math.log10(max(v, ATE_FLOOR_M)) if axis == "log10_ate_m" else factor * v
+    return out
+
+
+def fit_slopes(x: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """Least-squares slopes of ``y`` on ``x`` row by row (``(..., M)`` each).
+
+    NaN where a row has a NaN or fewer than two distinct ``x``.
+    """
+    x = np.asarray(x, np.float64)
+    y = np.asarray(y, np.float64)
+    xm = x - x.mean(axis=-1, keepdims=True)
+    ym = y - y.mean(axis=-1, keepdims=True)
+    sxx = (xm**2).sum(axis=-1)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        b = (xm * ym).sum(axis=-1) / sxx
+    return np.where(sxx > 1e-12 * np.maximum(1.0, (x**2).sum(axis=-1)), b, np.nan)
+
+
 def _load_world(outcomes: list[dict], threshold: float):
     """The world's test labels and every (map, method, fit) with its outputs per seed."""
     from locmap.study.stages import load_predictions
@@ -217,9 +260,10 @@ def _load_world(outcomes: list[dict], threshold: float):
                     g = groups[gk] = _Seeded(
                         localizer=key["localizer"], family=key["family"], method=method,
                         kind="cnn" if fit == "trained" else "baseline", fit=fit,
-                        ate={}, score={}, pred={}, time={}, covered={},
+                        ate={}, score={}, pred={}, time={}, covered={}, errors={},
                     )  # fmt: skip
                 g.ate[seed] = float(o["timings"].get("ate_rmse_m", math.nan))
+                g.errors[seed] = _map_errors(o["timings"])
                 g.covered[seed] = covered
                 if task == "classification":
                     g.score[seed] = arrays["score"]
@@ -266,7 +310,7 @@ def study_intervals(
     for o in outcomes:
         if o.get("predictions"):
             by_world.setdefault(o["key"]["world"], []).append(o)
-    rows, gaps, budgets, worlds, model_gaps = [], [], [], {}, []
+    rows, gaps, budgets, worlds, model_gaps, curves = [], [], [], {}, [], []
     for world, outs in by_world.items():
         labels, groups = _load_world(outs, coverage_threshold)
         y = labels["success"].astype(bool)
@@ -299,7 +343,14 @@ def study_intervals(
                     b_out[metric] = _over_seeds({s: b_seed[s][metric] for s in have}, w_have, have)
             ate = float(np.mean([g.ate[s] for s in have])) if have else math.nan
             ate_b = (w_have @ np.array([g.ate[s] for s in have])) / w_have.sum(1)
-            reps[gk] = {"point": point, "boot": boot, "ate": ate, "ate_b": ate_b}
+            err = {
+                axis: np.array([g.errors[s][axis] for s in have], np.float64) for axis in CURVE_AXES
+            }
+            reps[gk] = {
+                "point": point, "boot": boot, "ate": ate, "ate_b": ate_b,
+                "err": {a: float(np.mean(v)) if have else math.nan for a, v in err.items()},
+                "err_b": {a: (w_have @ v) / w_have.sum(1) for a, v in err.items()},
+            }  # fmt: skip
             row = {
                 "world": world, "localizer": g.localizer, "family": g.family,
                 "method": g.method, "kind": g.kind, "fit": g.fit, "n_seeds": len(have),
@@ -426,6 +477,7 @@ def study_intervals(
                         "extrapolated": bool(math.isfinite(budget) and budget > max_ate),
                         "max_ate_m": max_ate,
                     })  # fmt: skip
+        curves.extend(_curves(world, maps, cnns, best, ref, reps, confidence))
         for cnn in cnns:
             keys = [(loc, cnn, "trained") for loc in maps if (loc, cnn, "trained") in reps]
             ates = [reps[k]["ate"] for k in keys]
@@ -439,8 +491,46 @@ def study_intervals(
         info["headline"] = headline(world, rows, gaps, ref)
         worlds[world] = info
     return {
-        "rows": rows, "gaps": gaps, "budgets": budgets, "worlds": worlds, "model_gaps": model_gaps
+        "rows": rows, "gaps": gaps, "budgets": budgets, "worlds": worlds,
+        "model_gaps": model_gaps, "curves": curves,
     }  # fmt: skip
+
+
+def _curves(world, maps, cnns, best, ref, reps, confidence) -> list[dict]:
+    """The lines of every CNN's and the reference map's best baseline's scores (see above)."""
+    from scipy.stats import spearmanr
+
+    out = []
+    for metric in METRICS:
+        bl = best.get((ref, metric)) if ref else None
+        methods = [(c, "trained") for c in cnns] + ([(bl, "ordinary")] if bl else [])
+        for method, fit in methods:
+            for axis in CURVE_AXES:
+                keys = [
+                    k for k in ((loc, method, fit) for loc in maps)
+                    if k in reps and metric in reps[k]["point"]
+                    and (axis != "log10_ate_m" or k[0] != TRUE_MAP_LABEL)
+                    and math.isfinite(reps[k]["err"][axis])
+                    and math.isfinite(reps[k]["point"][metric])
+                ]  # fmt: skip
+                if len(keys) < 2:
+                    continue
+                x = np.array([reps[k]["err"][axis] for k in keys])
+                y = np.array([reps[k]["point"][metric] for k in keys])
+                slope = float(fit_slopes(x, y))
+                xb = np.stack([reps[k]["err_b"][axis] for k in keys], 1)
+                yb = np.stack([reps[k]["boot"][metric] for k in keys], 1)
+                lo, hi = _percentiles(fit_slopes(xb, yb), confidence)
+                varied = len(set(x.tolist())) > 1 and len(set(y.tolist())) > 1
+                rho = float(spearmanr(x, y).statistic) if len(keys) >= 3 and varied else math.nan
+                out.append({
+                    "world": world, "metric": metric, "method": method, "fit": fit, "axis": axis,
+                    "n_maps": len(keys), "x_min": float(x.min()), "x_max": float(x.max()),
+                    "intercept": float(y.mean() - slope * x.mean()) if math.isfinite(slope)
+                    else math.nan,
+                    "slope": slope, "slope_low": lo, "slope_high": hi, "spearman": rho,
+                })  # fmt: skip
+    return out
 
 
 def _reference(maps: list[str], reps: dict, reference: str) -> str | None:

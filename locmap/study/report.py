@@ -582,6 +582,25 @@ def intervals_markdown(intervals: dict, config) -> str:
                     f"- {b['method']} ({b['fit']}), {_METRIC_NAMES[b['metric']]} to {target}: "
                     f"{_budget_text(b)}"
                 )
+        cur = [c for c in intervals.get("curves", []) if c["world"] == world]
+        if cur:
+            lines += [
+                "",
+                "Each score as a line against each error (slope per unit of the axis, with its "
+                "interval; Spearman over the maps):",
+                "",
+                "| method | score | per log10 ATE [m] | per cm of map RMSE | per cm of strip RMSE |",
+                "|---|---|---|---|---|",
+            ]
+            for method, fit, metric in dict.fromkeys((c["method"], c["fit"], c["metric"])
+                                                     for c in cur):  # fmt: skip
+                cells = [f"{method} ({fit})", _METRIC_NAMES[metric]]
+                for axis in ("log10_ate_m", "map_rmse_cm", "strip_rmse_cm"):
+                    c = next((c for c in cur if (c["method"], c["fit"], c["metric"], c["axis"])
+                              == (method, fit, metric, axis)), None)  # fmt: skip
+                    rho = f", rho {c['spearman']:+.2f}" if c and math.isfinite(c["spearman"]) else ""
+                    cells.append(_ci(c, "slope", 1, 4) + rho if c else "-")
+                lines.append("| " + " | ".join(cells) + " |")
         mg = [g for g in intervals.get("model_gaps", []) if g["world"] == world]
         if mg:
             lines += [

@@ -536,8 +536,8 @@ def _write_outputs(
             files["timings"] = out / "timings.csv"
             study_report.write_csv(staged.file(files["timings"]), timings)
             for key, name in (("intervals", "rows"), ("gaps", "gaps"), ("budgets", "budgets"),
-                              ("model_gaps", "model_gaps")):  # fmt: skip
-                if key == "model_gaps" and not intervals[name]:
+                              ("curves", "curves"), ("model_gaps", "model_gaps")):  # fmt: skip
+                if key in ("model_gaps", "curves") and not intervals.get(name):
                     continue
                 files[key] = out / f"{key}.csv"
                 study_report.write_csv(staged.file(files[key]), intervals[name])

@@ -138,8 +138,13 @@ def test_intervals_agree_with_the_table_and_are_written(tiny):
         assert r["n_test"] == t["n_test"]
         # the ground-truth and perturbed maps are hole-filled nowhere they measured: 0..n
         assert 0 <= r["n_covered"] <= r["n_test"]
-    for name in ("intervals.csv", "gaps.csv", "budgets.csv", "headline.txt"):
+    for name in ("intervals.csv", "gaps.csv", "budgets.csv", "curves.csv", "headline.txt"):
         assert (out / name).is_file(), name
+    # the lines against each error axis, over the tiny study's three localizer maps
+    curves = read_csv(out / "curves.csv")
+    assert {c["axis"] for c in curves} == {"log10_ate_m", "map_rmse_cm", "strip_rmse_cm"}
+    assert all(c["n_maps"] == 3 for c in curves if c["method"] == "compact")
+    assert "per cm of strip RMSE" in (out / "summary.md").read_text()
     assert first.headlines and first.headlines[0].startswith("tiny-v0: compact CNN")
     assert (out / "headline.txt").read_text() == "".join(h + "\n" for h in first.headlines)
     assert (out / "scores_vs_ate_tiny-v0.png").stat().st_size > 10_000

@@ -9,7 +9,13 @@ import numpy as np
 import pytest
 from sklearn.metrics import roc_auc_score
 
-from locmap.study.intervals import ATE_FLOOR_M, auc_matrix, fit_budget, study_intervals
+from locmap.study.intervals import (
+    ATE_FLOOR_M,
+    auc_matrix,
+    fit_budget,
+    fit_slopes,
+    study_intervals,
+)
 from locmap.study.stages import load_predictions, save_predictions
 
 
@@ -47,10 +53,11 @@ def test_fit_budget_closed_form():
     assert math.isnan(fit_budget([0.0, 0.001], [0.9, 0.8], 0.5)[2])
 
 
-def _outcomes(tmp_path, maps: dict, y, t, *, seeds=(0,), coverage=None):
+def _outcomes(tmp_path, maps: dict, y, t, *, seeds=(0,), coverage=None, errors=None):
     """Fake chain outcomes.
 
-    ``maps``: label -> (ate, {seed: {(method, fit): (pred, score, time)}}).
+    ``maps``: label -> (ate, {seed: {(method, fit): (pred, score, time)}}); ``errors``:
+    label -> further ``timings`` (``map_rmse_m``, ``strip_rmse_m``).
     """
     test = SimpleNamespace(trial_id=np.arange(len(y)) * 3, success=y, time_s=t)
     outs = []
@@ -68,7 +75,7 @@ def _outcomes(tmp_path, maps: dict, y, t, *, seeds=(0,), coverage=None):
             outs.append(
                 {
                     "key": {"world": "w", "seed": seed, "localizer": label, "family": label},
-                    "timings": {"ate_rmse_m": ate},
+                    "timings": {"ate_rmse_m": ate, **(errors or {}).get(label, {})},
                     "predictions": [str(folder / "predictions.npz")],
                     "coverage": str(folder / "coverage.npz"),
                 }
@@ -184,6 +191,49 @@ def test_seeds_average_and_budget_and_covered_strips(tmp_path):
     w = res["worlds"]["w"]
     assert w["spearman_cnn_accuracy_vs_ate"] == pytest.approx(-1.0)
     assert "on the true map" in w["headline"] and "(b)" in w["headline"]
+
+
+def test_fit_slopes_equal_polyfit_and_refuse_one_x():
+    rng = np.random.default_rng(2)
+    x, y = rng.normal(size=(30, 5)), rng.normal(size=(30, 5))
+    want = [np.polyfit(x[i], y[i], 1)[0] for i in range(30)]
+    np.testing.assert_allclose(fit_slopes(x, y), want, rtol=1e-10, atol=1e-12)
+    assert np.isnan(fit_slopes([2.0, 2.0, 2.0], [1.0, 2.0, 3.0]))
+    assert np.isnan(fit_slopes([0.0, 1.0, np.nan], [1.0, 2.0, 3.0]))
+
+
+def test_curves_against_strip_and_map_rmse_closed_form(tmp_path):
+    # accuracy = 0.95 - 0.01 per cm of strip RMSE exactly, the true map at 0 cm included;
+    # the map RMSE is twice the strip RMSE, so its slope is half
+    rng = np.random.default_rng(8)
+    n = 200
+    y = rng.random(n) < 0.6
+    t = np.where(y, 5.0, np.nan)
+    strip_cm = {"true-map": 0.0, "ground-truth": 2.0, "b": 5.0, "c": 10.0}
+    ate = {"true-map": 0.0, "ground-truth": 0.0, "b": 1.0, "c": 10.0}
+    maps, errors = {}, {}
+    for label, x in strip_cm.items():
+        pred = y.astype(float)
+        flip = rng.permutation(n)[: round(n * (0.05 + 0.01 * x))]
+        pred[flip] = 1 - pred[flip]
+        per = {s: {("cnn", "trained"): (pred, pred, t), ("bl", "ordinary"): (np.ones(n), rng.random(n), t)}
+               for s in (0, 1)}  # fmt: skip
+        maps[label] = (ate[label], per)
+        errors[label] = {"strip_rmse_m": x / 100, "map_rmse_m": 2 * x / 100}
+    outs = _outcomes(tmp_path, maps, y, t, seeds=(0, 1), errors=errors)
+    res = study_intervals(outs, n_boot=300)
+    cur = {(c["method"], c["metric"], c["axis"]): c for c in res["curves"]}
+    strip = cur[("cnn", "accuracy", "strip_rmse_cm")]
+    assert strip["n_maps"] == 4 and strip["x_min"] == 0.0 and strip["x_max"] == 10.0
+    assert strip["slope"] == pytest.approx(-0.01, abs=1e-12)
+    assert strip["intercept"] == pytest.approx(0.95, abs=1e-12)
+    assert strip["slope_low"] <= -0.01 <= strip["slope_high"] < 0
+    assert strip["spearman"] == pytest.approx(-1.0)
+    assert cur[("cnn", "accuracy", "map_rmse_cm")]["slope"] == pytest.approx(-0.005, abs=1e-12)
+    # the ATE line leaves the true map out, as the budget does
+    assert cur[("cnn", "accuracy", "log10_ate_m")]["n_maps"] == 3
+    # the best baseline of the true map gets its lines too
+    assert ("bl", "accuracy", "strip_rmse_cm") in cur
 
 
 def test_maps_with_other_test_strips_are_refused(tmp_path):
