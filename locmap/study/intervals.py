@@ -354,7 +354,8 @@ def study_intervals(
             row = {
                 "world": world, "localizer": g.localizer, "family": g.family,
                 "method": g.method, "kind": g.kind, "fit": g.fit, "n_seeds": len(have),
-                "ate_rmse_m": ate, "n_test": n,
+                "ate_rmse_m": ate, "map_rmse_cm": reps[gk]["err"]["map_rmse_cm"],
+                "strip_rmse_cm": reps[gk]["err"]["strip_rmse_cm"], "n_test": n,
                 "n_covered": float(np.mean([g.covered[s].sum() for s in have])) if have else 0,
             }  # fmt: skip
             for metric in METRICS:

@@ -148,6 +148,7 @@ def test_intervals_agree_with_the_table_and_are_written(tiny):
     assert first.headlines and first.headlines[0].startswith("tiny-v0: compact CNN")
     assert (out / "headline.txt").read_text() == "".join(h + "\n" for h in first.headlines)
     assert (out / "scores_vs_ate_tiny-v0.png").stat().st_size > 10_000
+    assert (out / "scores_vs_strip_rmse_tiny-v0.png").stat().st_size > 10_000
     assert "95 % intervals" in (out / "summary.md").read_text()
     # the bootstrap is seeded: a re-run writes the same bytes
     assert repr(again.intervals["rows"]) == repr(iv["rows"])  # repr: NaN equals NaN
