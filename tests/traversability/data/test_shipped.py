@@ -1,4 +1,4 @@
-"""The shipped demo trial set: it is the demo world's, and a tampered copy is refused."""
+"""The shipped trial sets: each is its world's, and a tampered copy is refused."""
 
 from __future__ import annotations
 
@@ -87,3 +87,18 @@ def test_strip_for_shipping_keeps_the_labels(shipped):
     assert np.array_equal(again.success, shipped.success)
     assert np.array_equal(again.start_pose, shipped.start_pose)
     assert len(again.odometry) == 0 and len(again.odom_offsets) == len(shipped) + 1
+
+
+@pytest.mark.parametrize(
+    "world, n_trials, fail_low, fail_high",
+    # issue 18's collections: lunar-v2 11.3 % of the driven trials fail, mars-v2 0.5 %
+    [("lunar-v2", 8132, 0.08, 0.15), ("mars-v2", 9188, 0.0, 0.02)],
+)
+def test_the_thesis_worlds_ship_their_whole_plan(world, n_trials, fail_low, fail_high):
+    ts = read_trialset(shipped_trials_path(world))
+    assert ts.world_id == world and len(ts) == n_trials and len(ts.odometry) == 0
+    assert ts.trial_id.tolist() == [s.trial_id for s in plan_world(world)]
+    driven = ts.fail_type_names != "settle_failed"
+    assert fail_low <= 1 - ts.success[driven].mean() <= fail_high
+    check = verify_trials(ts, world, n=2, seed=3)
+    assert len(check["checked"]) == 2 and check["max_time_diff_s"] <= 0.05
