@@ -589,7 +589,8 @@ def intervals_markdown(intervals: dict, config) -> str:
                 "Each score as a line against each error (slope per unit of the axis, with its "
                 "interval; Spearman over the maps):",
                 "",
-                "| method | score | per log10 ATE [m] | per cm of map RMSE | per cm of strip RMSE |",
+                "| method | score | per log10 ATE [m] | per cm of map RMSE "
+                "| per cm of strip RMSE |",
                 "|---|---|---|---|---|",
             ]
             for method, fit, metric in dict.fromkeys((c["method"], c["fit"], c["metric"])
@@ -598,7 +599,8 @@ def intervals_markdown(intervals: dict, config) -> str:
                 for axis in ("log10_ate_m", "map_rmse_cm", "strip_rmse_cm"):
                     c = next((c for c in cur if (c["method"], c["fit"], c["metric"], c["axis"])
                               == (method, fit, metric, axis)), None)  # fmt: skip
-                    rho = f", rho {c['spearman']:+.2f}" if c and math.isfinite(c["spearman"]) else ""
+                    finite = c and math.isfinite(c["spearman"])
+                    rho = f", rho {c['spearman']:+.2f}" if finite else ""
                     cells.append(_ci(c, "slope", 1, 4) + rho if c else "-")
                 lines.append("| " + " | ".join(cells) + " |")
         mg = [g for g in intervals.get("model_gaps", []) if g["world"] == world]

@@ -132,7 +132,7 @@ class _ExploreTask:
     progress: bool
 
 
-def _run_task(task: "_Chain | _ExploreTask") -> dict:
+def _run_task(task: _Chain | _ExploreTask) -> dict:
     """One task of :func:`run_study`'s rounds: an exploration or a chain."""
     if isinstance(task, _Chain):
         return _run_chain(task)
@@ -449,7 +449,7 @@ def run_study(
         explore_dirs[(task.world, task.seed)] = o["explore_dir"]
         worlds_info[task.world]["explore"][task.seed] = Path(o["explore_dir"])
     outcomes: list = [None] * len(chains)
-    for i, o in zip(first, done[len(explores):]):
+    for i, o in zip(first, done[len(explores) :]):
         outcomes[i] = o
     for i in second:
         chains[i] = dataclasses.replace(

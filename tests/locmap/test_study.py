@@ -470,7 +470,10 @@ def test_two_rounds_keep_the_rows_in_chain_order(tmp_path):
     parallel = run_study(replace(cfg, workers=2), tmp_path / "parallel", progress=False)
     assert parallel.rows == serial.rows
     assert [(r["seed"], r["localizer"]) for r in serial.rows if r["fit"] == "trained"] == [
-        (0, "true-map"), (0, "small"), (1, "true-map"), (1, "small")
+        (0, "true-map"),
+        (0, "small"),
+        (1, "true-map"),
+        (1, "small"),
     ]
     assert parallel.cache_misses["explore"] == 2 and parallel.stage_seconds["explore"] > 0
 

@@ -216,8 +216,8 @@ def test_curves_against_strip_and_map_rmse_closed_form(tmp_path):
         pred = y.astype(float)
         flip = rng.permutation(n)[: round(n * (0.05 + 0.01 * x))]
         pred[flip] = 1 - pred[flip]
-        per = {s: {("cnn", "trained"): (pred, pred, t), ("bl", "ordinary"): (np.ones(n), rng.random(n), t)}
-               for s in (0, 1)}  # fmt: skip
+        bl = (np.ones(n), rng.random(n), t)
+        per = {s: {("cnn", "trained"): (pred, pred, t), ("bl", "ordinary"): bl} for s in (0, 1)}
         maps[label] = (ate[label], per)
         errors[label] = {"strip_rmse_m": x / 100, "map_rmse_m": 2 * x / 100}
     outs = _outcomes(tmp_path, maps, y, t, seeds=(0, 1), errors=errors)
