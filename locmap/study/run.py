@@ -523,6 +523,7 @@ def _write_outputs(
     from locmap.config import RESOLVED_CONFIG_NAME, save_resolved_config
     from locmap.outputs import StagedOutputs
     from locmap.study import report as study_report
+    from locmap.study.interval_plots import write_interval_plots
 
     out.parent.mkdir(parents=True, exist_ok=True)
     scratch = Path(tempfile.mkdtemp(prefix=f".{config.name}.plots-", dir=out.parent))
@@ -549,7 +550,7 @@ def _write_outputs(
             summary = study_report.summary_markdown(rows, config)
             summary += "\n\n" + study_report.intervals_markdown(intervals, config)
             plots = study_report.write_plots(scratch, rows, outcomes, worlds_info, config)
-            plots.update(study_report.write_interval_plots(scratch, intervals))
+            plots.update(write_interval_plots(scratch, intervals))
             files["plots"] = {}
             for key, path in plots.items():
                 final = out / Path(path).name
