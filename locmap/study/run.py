@@ -425,7 +425,7 @@ def run_study(
     # Two rounds through the workers. First every (world, seed) exploration, beside the
     # true-map chains (they need none): the explorations then run side by side instead of
     # one after the other in this process, with the workers left idle (on lunar-v2 with 3
-    # seeds: 3 x 333 s on one core of two). Then the localizer chains, which read them.
+    # seeds: 3 x 385 s on one core of two). Then the localizer chains, which read them.
     explores = [
         _ExploreTask(world, seed, str(cache.root), res, show and serial)
         for world in config.worlds
@@ -467,12 +467,7 @@ def run_study(
         ),
     ):
         outcomes[i] = o
-    for o in done:
-        hits.update(o["hits"])
-        misses.update(o["misses"])
-        stage_s.update(o["seconds"])
-    for i in second:
-        o = outcomes[i]
+    for o in done[: len(explores)] + outcomes:
         hits.update(o["hits"])
         misses.update(o["misses"])
         stage_s.update(o["seconds"])
