@@ -210,6 +210,12 @@ class StudyConfig:
     coverage_threshold : float
         Strips whose measured (not hole-filled) fraction is at least this are also scored
         apart (the ``*_covered`` scores), to control for exploration coverage.
+    crossval_folds : int
+        0: off. k >= 2: the true map is also scored k-fold, every strip out of fold
+        (:mod:`locmap.study.crossval`; fold 0 is the shared test part), into
+        ``crossval.csv`` and ``crossval_gaps.csv``. Only with ``true_map`` and the
+        stratified split (else off); a world whose training part has fewer strips of a
+        class than ``k - 1`` is not cross-validated, and ``summary.md`` says so.
     """
 
     name: str = "study-demo"
@@ -231,6 +237,7 @@ class StudyConfig:
     scheduler: str | None = None
     n_boot: int = 1000
     coverage_threshold: float = 0.8
+    crossval_folds: int = 5
 
 
 #: Columns of ``table.csv`` (one row per world, seed, localizer, method and fit).
@@ -453,6 +460,9 @@ def _check_numbers(config: StudyConfig) -> None:
         )
     if config.split not in ("stratified", "region"):
         raise ConfigError(f"split: expected 'stratified' or 'region', got {config.split!r}")
+    k = config.crossval_folds
+    if isinstance(k, bool) or not isinstance(k, int) or k == 1 or not 0 <= k <= 20:
+        raise ConfigError(f"crossval_folds: expected 0 (off) or an integer in [2, 20], got {k!r}")
 
 
 def _check_localizer_params(i: int, spec: LocalizerSpec) -> None:

@@ -34,6 +34,8 @@ from pathlib import Path
 from typing import Any
 
 from locmap.study.cache import StageCache
+from locmap.study.crossval import FoldTask, crossval_markdown, plan_folds, run_fold, score_crossval
+from locmap.study.crossval import headline as crossval_headline
 from locmap.study.intervals import study_intervals
 
 __all__ = ["StudyResult", "check_results_dir", "run_study"]
@@ -132,10 +134,12 @@ class _ExploreTask:
     progress: bool
 
 
-def _run_task(task: _Chain | _ExploreTask) -> dict:
-    """One task of :func:`run_study`'s rounds: an exploration or a chain."""
+def _run_task(task: _Chain | _ExploreTask | FoldTask) -> dict:
+    """One task of :func:`run_study`'s rounds: an exploration, a chain or a fold."""
     if isinstance(task, _Chain):
         return _run_chain(task)
+    if isinstance(task, FoldTask):
+        return run_fold(task)
     cache = StageCache(task.cache_root)
     explore_dir = _stage_explore(cache, task.world, task.seed, task.resolved, task.progress)
     return {
@@ -434,11 +438,16 @@ def run_study(
     ]
     first = [i for i, c in enumerate(chains) if c.spec is None]
     second = [i for i, c in enumerate(chains) if c.spec is not None]
+    # the true maps' further folds need only the truth strips: the first round, too
+    folds, cv_notes = plan_folds(
+        config, res, {w: i["truth_strips"] for w, i in worlds_info.items()}, str(cache.root),
+        threads,
+    )  # fmt: skip
     if explores:
         _say(show, f"[{config.name}] exploration ({len(explores)} logs) and the true maps")
     done = map_tasks(
         _run_task,
-        explores + [chains[i] for i in first],
+        explores + [chains[i] for i in first] + folds,
         workers=config.workers,
         scheduler=config.scheduler,
         progress=show,
@@ -449,8 +458,9 @@ def run_study(
         explore_dirs[(task.world, task.seed)] = o["explore_dir"]
         worlds_info[task.world]["explore"][task.seed] = Path(o["explore_dir"])
     outcomes: list = [None] * len(chains)
-    for i, o in zip(first, done[len(explores) :]):
+    for i, o in zip(first, done[len(explores) : len(explores) + len(first)]):
         outcomes[i] = o
+    fold_done = done[len(explores) + len(first) :]
     for i in second:
         chains[i] = dataclasses.replace(
             chains[i], explore_dir=explore_dirs[(chains[i].world, chains[i].seed)]
@@ -467,7 +477,7 @@ def run_study(
         ),
     ):
         outcomes[i] = o
-    for o in done[: len(explores)] + outcomes:
+    for o in done[: len(explores)] + fold_done + outcomes:
         hits.update(o["hits"])
         misses.update(o["misses"])
         stage_s.update(o["seconds"])
@@ -481,6 +491,11 @@ def run_study(
     intervals = study_intervals(
         outcomes, n_boot=config.n_boot, coverage_threshold=config.coverage_threshold
     )
+    cv = score_crossval(cache, outcomes, folds, fold_done, config)
+    if cv is not None:
+        for world, info in intervals["worlds"].items():
+            info["headline"] += crossval_headline(cv, world) if world in cv["worlds"] else ""
+    intervals["crossval"], intervals["crossval_notes"] = cv, cv_notes
     intervals["seconds"] = time.perf_counter() - t_iv
     stage_s["intervals"] += intervals["seconds"]
     files = _write_outputs(
@@ -537,6 +552,11 @@ def _write_outputs(
                     continue
                 files[key] = out / f"{key}.csv"
                 study_report.write_csv(staged.file(files[key]), intervals[name])
+            cv = intervals.get("crossval")
+            for key, name in (("crossval", "rows"), ("crossval_gaps", "gaps")):
+                if cv is not None:
+                    files[key] = out / f"{key}.csv"
+                    study_report.write_csv(staged.file(files[key]), cv[name])
             files["headline"] = out / "headline.txt"
             atomic_write_text(
                 staged.file(files["headline"]),
@@ -544,6 +564,8 @@ def _write_outputs(
             )
             summary = study_report.summary_markdown(rows, config)
             summary += "\n\n" + study_report.intervals_markdown(intervals, config)
+            cv_text = crossval_markdown(cv, intervals.get("crossval_notes", {}))
+            summary += "\n\n" + cv_text if cv_text else ""
             plots = study_report.write_plots(scratch, rows, outcomes, worlds_info, config)
             plots.update(write_interval_plots(scratch, intervals))
             files["plots"] = {}

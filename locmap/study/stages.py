@@ -389,14 +389,13 @@ def _stage_model(
     cache: StageCache, strips_dir: Path, train_cfg, seed: int, res: _Resolved, label: str
 ) -> Path:
     from locmap.config import replace
-    from traversability.learn.models import model_build_kwargs
 
     cfg = replace(train_cfg, seed=seed)
     inputs = {
         "strips": strips_dir.name,
-        "train": _cfg_dict(cfg),
-        # the backbone's resolved parameters: a changed default is a different model
-        "architecture": _jsonable(model_build_kwargs(cfg.model, **cfg.model_kwargs)),
+        # the training and the backbone's resolved parameters: a changed default is a
+        # different model
+        **model_inputs(train_cfg, seed),
         "split": _split_inputs(res.config),
         # test strips are scored averaged with their mirror images (traversability.train.
         # predict); part of the key, so that rows cached before that change are not reused
@@ -407,25 +406,66 @@ def _stage_model(
 
     def compute(folder: Path):
         from traversability.data.dataset_io import read_strip_dataset
-        from traversability.learn.scoring import evaluate, predict
-        from traversability.learn.train import train_model
 
         ds = read_strip_dataset(strips_dir / "strips.h5")
         train_idx, test_idx = _split(ds, res.config)
-        result = train_model(ds, cfg, folder, train_idx=train_idx, progress=False)
-        out = predict(result.model, ds, test_idx, mirror_average=True)
-        row = evaluate(result.model, ds, test_idx, mirror_average=True, outputs=out)
-        key = "score" if cfg.task == "classification" else "time_s"
-        kept = {key: out}
-        if cfg.task == "classification":
-            kept["pred"] = (out > 0.5).astype(np.float64)  # evaluate's hard decision
-        save_predictions(folder / PREDICTIONS_FILE, ds.subset(test_idx),
-                         {_pred_key(label, "trained", cfg.task): kept})  # fmt: skip
-        row["model"] = label
-        row["training"] = result.summary()
-        return _jsonable(row)
+        row, kept = train_and_predict(ds, cfg, folder, train_idx, test_idx, label)
+        save_predictions(folder / PREDICTIONS_FILE, ds.subset(test_idx), kept)
+        return row
 
     return cache.run("model", inputs, compute)
+
+
+def model_inputs(train_cfg, seed: int) -> dict:
+    """The parts of a model stage's cache key that say which net is trained how."""
+    from locmap.config import replace
+    from traversability.learn.models import model_build_kwargs
+
+    cfg = replace(train_cfg, seed=seed)
+    return {
+        "train": _cfg_dict(cfg),
+        "architecture": _jsonable(model_build_kwargs(cfg.model, **cfg.model_kwargs)),
+    }
+
+
+def train_and_predict(ds, cfg, folder: Path, train_idx, test_idx, label: str):
+    """Train one net on ``train_idx`` and score it on ``test_idx`` (mirror-averaged).
+
+    Returns the metrics row (JSON-ready, with ``model`` and ``training``) and the outputs to
+    keep, ``{"<label>|trained|<task>": {"score", "pred"} or {"time_s"}}``.
+    """
+    from traversability.learn.scoring import evaluate, predict
+    from traversability.learn.train import train_model
+
+    result = train_model(ds, cfg, folder, train_idx=train_idx, progress=False)
+    out = predict(result.model, ds, test_idx, mirror_average=True)
+    row = evaluate(result.model, ds, test_idx, mirror_average=True, outputs=out)
+    key = "score" if cfg.task == "classification" else "time_s"
+    kept = {key: out}
+    if cfg.task == "classification":
+        kept["pred"] = (out > 0.5).astype(np.float64)  # evaluate's hard decision
+    row["model"] = label
+    row["training"] = result.summary()
+    return _jsonable(row), {_pred_key(label, "trained", cfg.task): kept}
+
+
+def baselines_predict(ds, train_idx, test_idx, res: _Resolved, seed: int):
+    """Every baseline of the study fitted on ``train_idx``, scored on ``test_idx``.
+
+    Returns the rows (JSON-ready) and the outputs to keep, by ``<method>|<fit>|<task>``.
+    """
+    from traversability.learn.baselines import run_baselines
+
+    rows = run_baselines(
+        ds.subset(train_idx),
+        ds.subset(test_idx),
+        methods=tuple(res.config.baselines),
+        random_state=seed,
+        progress=False,
+        keep_predictions=True,
+    )
+    kept = {_pred_key(r["model"], r["fit"], r["task"]): r.pop("predictions") for r in rows}
+    return _jsonable(rows), kept
 
 
 def _stage_baselines(cache: StageCache, strips_dir: Path, seed: int, res: _Resolved) -> Path:
@@ -439,21 +479,12 @@ def _stage_baselines(cache: StageCache, strips_dir: Path, seed: int, res: _Resol
 
     def compute(folder: Path):
         from traversability.data.dataset_io import read_strip_dataset
-        from traversability.learn.baselines import run_baselines
 
         ds = read_strip_dataset(strips_dir / "strips.h5")
         train_idx, test_idx = _split(ds, res.config)
-        rows = run_baselines(
-            ds.subset(train_idx),
-            ds.subset(test_idx),
-            methods=tuple(res.config.baselines),
-            random_state=seed,
-            progress=False,
-            keep_predictions=True,
-        )
-        kept = {_pred_key(r["model"], r["fit"], r["task"]): r.pop("predictions") for r in rows}
+        rows, kept = baselines_predict(ds, train_idx, test_idx, res, seed)
         save_predictions(folder / PREDICTIONS_FILE, ds.subset(test_idx), kept)
-        return _jsonable(rows)
+        return rows
 
     return cache.run("baselines", inputs, compute)
 
