@@ -124,7 +124,11 @@ class TrialsConfig:
     verify: int = 12
 
 
-#: The localizers of the demo study (study-demo.toml spells the same out).
+#: The localizers of the demo study (study-demo.toml spells the same out). Seven, not the
+#: nine of before the true map's cross-validation: FastSLAM 2.0 (0.46 m ATE) and
+#: perturbed(0.03) (0.58 m) sat beside EKF-SLAM, iSAM2 and perturbed(0.01) (0.38-0.42 m) and
+#: cost as much as the four further folds (about 85 s of compute each); the demo stays within
+#: its 10 minutes. study-full.toml has every localizer.
 DEMO_LOCALIZERS: tuple[LocalizerSpec, ...] = (
     LocalizerSpec("ground-truth", "ground-truth"),
     LocalizerSpec("dead-reckoning", "dead-reckoning"),
@@ -132,13 +136,9 @@ DEMO_LOCALIZERS: tuple[LocalizerSpec, ...] = (
         "perturbed(0.01)", "perturbed-truth", {"drift_xy_per_m": 0.01, "drift_yaw_per_m": 0.001}
     ),
     LocalizerSpec(
-        "perturbed(0.03)", "perturbed-truth", {"drift_xy_per_m": 0.03, "drift_yaw_per_m": 0.003}
-    ),
-    LocalizerSpec(
         "perturbed(0.10)", "perturbed-truth", {"drift_xy_per_m": 0.10, "drift_yaw_per_m": 0.01}
     ),
     LocalizerSpec("ekf-slam", "ekf-slam"),
-    LocalizerSpec("fastslam2", "fastslam2"),
     LocalizerSpec("isam2", "isam2"),
     LocalizerSpec("rssi-epfpg", "rssi-epfpg"),
 )

@@ -10,9 +10,10 @@ roughness by about 2 points of accuracy, inside a +-3.3-point interval. With
   the true-map chain, reused; the training part is cut into ``k - 1`` stratified folds
   (``StratifiedKFold`` seeded with ``split_seed``). With a 20 % test part and ``k = 5`` all
   folds have the same size.
-* **Fold stages.** For each further fold and seed, the study's nets (every model and task,
-  the same training settings and seed) and every baseline are fitted on the other folds
-  and score the fold's strips (:func:`_stage_fold`, one task on a worker each).
+* **Fold stages.** For each further fold and seed, the study's classification nets (every
+  model, the same training settings and seed) and every baseline's classifier are fitted on
+  the other folds and score the fold's strips (:func:`_stage_fold`, one task on a worker
+  each). The time regression stays on the shared split (:data:`CROSSVAL_TASKS`).
 * **Out-of-fold scores.** The folds' outputs, put together, give each strip of the world
   one prediction of each method from a fit that did not see it
   (:func:`crossval_outcomes`). They are scored like a map of the study
@@ -46,7 +47,13 @@ from locmap.study.stages import (
     train_and_predict,
 )
 
+#: What the folds fit and score: the classification, where the shared test part is too small
+#: to separate the CNN from roughness; the time regression is left to the shared split (on the
+#: demo its gap is outside the interval there), which halves the folds' cost.
+CROSSVAL_TASKS: tuple[str, ...] = ("classification",)
+
 __all__ = [
+    "CROSSVAL_TASKS",
     "FoldTask",
     "applies",
     "crossval_markdown",
@@ -94,9 +101,12 @@ def _stage_fold(cache: StageCache, strips_dir: Path, seed: int, res: _Resolved, 
         "folds": res.config.crossval_folds,
         "split": _split_inputs(res.config),
         "models": {
-            f"{label}|{task}": model_inputs(cfg, seed) for (label, task), cfg in res.train.items()
+            f"{label}|{task}": model_inputs(cfg, seed)
+            for (label, task), cfg in res.train.items()
+            if task in CROSSVAL_TASKS
         },
         "baselines": list(res.config.baselines),
+        "tasks": list(CROSSVAL_TASKS),
         "seed": seed,
         "scoring": {"mirror_average": True},
     }
@@ -112,6 +122,8 @@ def _stage_fold(cache: StageCache, strips_dir: Path, seed: int, res: _Resolved, 
         kept: dict[str, dict] = {}
         rows = []
         for (label, task), train_cfg in res.train.items():
+            if task not in CROSSVAL_TASKS:
+                continue
             net_dir = folder / f"{label}-{task}"
             net_dir.mkdir()
             row, out = train_and_predict(
@@ -120,7 +132,7 @@ def _stage_fold(cache: StageCache, strips_dir: Path, seed: int, res: _Resolved, 
             rows.append(row)
             kept.update(out)
         if res.config.baselines:
-            bl_rows, out = baselines_predict(ds, train_idx, test_idx, res, seed)
+            bl_rows, out = baselines_predict(ds, train_idx, test_idx, res, seed, CROSSVAL_TASKS)
             rows.extend(bl_rows)
             kept.update(out)
         save_predictions(folder / PREDICTIONS_FILE, ds.subset(test_idx), kept)
@@ -193,12 +205,17 @@ def crossval_outcomes(
         inputs = {"sources": [str(Path(p).parent.name) for p in sources]}
 
         def compute(folder: Path, o=o, sources=sources):
+            n0 = len(o["predictions"])
             parts = [_merged([Path(p) for p in o["predictions"]])]
-            parts += [_merged([Path(p)]) for p in sources[len(o["predictions"]) :]]
-            names = set(parts[0])
-            for p, part in zip(sources[len(o["predictions"]) :], parts[1:], strict=True):
+            parts += [_merged([Path(p)]) for p in sources[n0:]]
+            names = set(parts[1]) if len(parts) > 1 else set(parts[0])
+            if not names <= set(parts[0]):
+                raise ConfigError(f"{sources[0]}: the true-map chain lacks methods of the folds")
+            for p, part in zip(sources[n0:], parts[1:], strict=True):
                 if set(part) != names:
-                    raise ConfigError(f"{p}: its methods are not those of the true-map chain")
+                    raise ConfigError(f"{p}: its methods are not those of the other folds")
+            # fold 0 (the true-map chain) also has the tasks the folds leave out
+            parts[0] = {k: v for k, v in parts[0].items() if k in names}
             cat = {k: np.concatenate([part[k] for part in parts]) for k in parts[0]}
             order = np.argsort(cat["trial_id"], kind="stable")
             ids = cat["trial_id"][order]
@@ -302,12 +319,12 @@ def crossval_markdown(cv: dict | None, notes: dict[str, str]) -> str:
     if cv is None:
         return "\n".join(lines)
     lines += [
-        f"{cv['folds']}-fold: every strip scored once by fits that did not see it (fold 0 is "
-        "the shared test part); 95 % intervals from the bootstrap over all strips and the "
-        "seeds.",
+        f"{cv['folds']}-fold: every strip classified once by fits that did not see it (fold 0 "
+        "is the shared test part; the time stays on that part); 95 % intervals from the "
+        "bootstrap over all strips and the seeds.",
         "",
-        "| world | method | fit | accuracy [%] | AUC | time RMSE [s] |",
-        "|---|---|---|---|---|---|",
+        "| world | method | fit | accuracy [%] | AUC |",
+        "|---|---|---|---|---|",
     ]
 
     def ci(r, k, scale, digits):
@@ -321,13 +338,12 @@ def crossval_markdown(cv: dict | None, notes: dict[str, str]) -> str:
             continue  # fitted on the fold it scores: an upper bound, not a prediction
         lines.append(
             f"| {r['world']} | {r['method']} | {r['fit']} | {ci(r, 'accuracy', 100, 1)} | "
-            f"{ci(r, 'auc', 1, 3)} | {ci(r, 'time_rmse_s', 1, 3)} |"
+            f"{ci(r, 'auc', 1, 3)} |"
         )
     lines.append("")
     for world, info in cv["worlds"].items():
         lines.append(
             f"{world}: {info['n_test']} strips, always traversable "
-            f"{100 * info['always_positive']:.1f} %, AUC 0.5, predicting the mean time "
-            f"{info['predict_mean_time_rmse_s']:.3f} s{headline(cv, world)}."
+            f"{100 * info['always_positive']:.1f} % (AUC 0.5){headline(cv, world)}."
         )
     return "\n".join(lines)

@@ -449,8 +449,10 @@ def train_and_predict(ds, cfg, folder: Path, train_idx, test_idx, label: str):
     return _jsonable(row), {_pred_key(label, "trained", cfg.task): kept}
 
 
-def baselines_predict(ds, train_idx, test_idx, res: _Resolved, seed: int):
-    """Every baseline of the study fitted on ``train_idx``, scored on ``test_idx``.
+def baselines_predict(
+    ds, train_idx, test_idx, res: _Resolved, seed: int, tasks=("classification", "regression")
+):
+    """Every baseline of the study fitted on ``train_idx``, scored on ``test_idx`` (``tasks``).
 
     Returns the rows (JSON-ready) and the outputs to keep, by ``<method>|<fit>|<task>``.
     """
@@ -460,6 +462,7 @@ def baselines_predict(ds, train_idx, test_idx, res: _Resolved, seed: int):
         ds.subset(train_idx),
         ds.subset(test_idx),
         methods=tuple(res.config.baselines),
+        tasks=tuple(tasks),
         random_state=seed,
         progress=False,
         keep_predictions=True,

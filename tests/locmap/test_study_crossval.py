@@ -109,9 +109,8 @@ def test_every_strip_is_scored_once_out_of_fold(cv_study):
         pred = outs[(method, fit, "classification")]["pred"] > 0.5
         assert row["accuracy"] == pytest.approx(np.mean(pred == y), abs=1e-12)
         assert row["accuracy_low"] <= row["accuracy"] <= row["accuracy_high"]
-        t = outs[(method, fit, "regression")]["time_s"]
-        rmse = math.sqrt(np.mean((t[y] - labels["time_s"][y]) ** 2))
-        assert row["time_rmse_s"] == pytest.approx(rmse, rel=1e-12)
+        assert math.isnan(row["time_rmse_s"])  # the time stays on the shared split
+    assert {task for (_m, _f, task) in outs} == {"classification"}
     # the gap against the best baseline, with its interval, and in the headline
     acc = next(g for g in gaps if g["metric"] == "accuracy")
     best = max((r for r in rows if r["fit"] == "ordinary"), key=lambda r: r["accuracy"])
