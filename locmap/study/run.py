@@ -438,7 +438,9 @@ def run_study(
     ]
     first = [i for i, c in enumerate(chains) if c.spec is None]
     second = [i for i, c in enumerate(chains) if c.spec is not None]
-    # the true maps' further folds need only the truth strips: the first round, too
+    # the true maps' further folds need only the truth strips; they go last in the second
+    # round, short tasks that fill the workers while its last chains finish (in the first
+    # round they left the chains' tail to one worker: on the demo 7 chains for 2 workers)
     folds, cv_notes = plan_folds(
         config, res, {w: i["truth_strips"] for w, i in worlds_info.items()}, str(cache.root),
         threads,
@@ -447,7 +449,7 @@ def run_study(
         _say(show, f"[{config.name}] exploration ({len(explores)} logs) and the true maps")
     done = map_tasks(
         _run_task,
-        explores + [chains[i] for i in first] + folds,
+        explores + [chains[i] for i in first],
         workers=config.workers,
         scheduler=config.scheduler,
         progress=show,
@@ -458,25 +460,23 @@ def run_study(
         explore_dirs[(task.world, task.seed)] = o["explore_dir"]
         worlds_info[task.world]["explore"][task.seed] = Path(o["explore_dir"])
     outcomes: list = [None] * len(chains)
-    for i, o in zip(first, done[len(explores) : len(explores) + len(first)]):
+    for i, o in zip(first, done[len(explores) :]):
         outcomes[i] = o
-    fold_done = done[len(explores) + len(first) :]
     for i in second:
         chains[i] = dataclasses.replace(
             chains[i], explore_dir=explore_dirs[(chains[i].world, chains[i].seed)]
         )
-    for i, o in zip(
-        second,
-        map_tasks(
-            _run_task,
-            [chains[i] for i in second],
-            workers=config.workers,
-            scheduler=config.scheduler,
-            progress=show,
-            desc=f"{config.name}: localize, map, train",
-        ),
-    ):
+    done2 = map_tasks(
+        _run_task,
+        [chains[i] for i in second] + folds,
+        workers=config.workers,
+        scheduler=config.scheduler,
+        progress=show,
+        desc=f"{config.name}: localize, map, train",
+    )
+    for i, o in zip(second, done2):
         outcomes[i] = o
+    fold_done = done2[len(second) :]
     for o in done[: len(explores)] + fold_done + outcomes:
         hits.update(o["hits"])
         misses.update(o["misses"])
