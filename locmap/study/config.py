@@ -162,9 +162,13 @@ def _demo_explore() -> dict[str, Any]:
 
 
 def _demo_models() -> tuple[ModelSpec, ...]:
-    # ~1700 training strips with ~26 % failures (lunar-demo-v2): 10 epochs, the time the demo
-    # has (the best validation loss is kept; no early stop within them)
-    return (ModelSpec("compact", train={"epochs": 10, "patience": 10, "lr": 1e-3}),)
+    # ~1700 training strips with ~26 % failures (lunar-demo-v2): 8 epochs, the time the demo
+    # has beside the true map's 4 further folds (the best validation loss is kept; no early
+    # stop within them). 10 before the folds; 8 epochs classify 0.2
+    # points worse (90.0 % against 90.2 %, AUC 0.943 against 0.945): the same lead over
+    # roughness, a fifth less training time (a 5-fold check on the true map, before the study
+    # had folds).
+    return (ModelSpec("compact", train={"epochs": 8, "patience": 8, "lr": 1e-3}),)
 
 
 @dataclass(frozen=True)
