@@ -143,7 +143,7 @@ def _stage_fold(cache: StageCache, strips_dir: Path, seed: int, res: _Resolved, 
 
 @dataclass(frozen=True)
 class FoldTask:
-    """One further fold of one (world, seed): a task of the study's first round."""
+    """One further fold of one (world, seed): a task of the study's second round."""
 
     world: str
     seed: int
@@ -310,6 +310,8 @@ def headline(cv: dict, world: str) -> str:
 
 def crossval_markdown(cv: dict | None, notes: dict[str, str]) -> str:
     """The summary's cross-validation section: scores and gaps with their intervals."""
+    from locmap.study.report import _ci as ci
+
     if cv is None and not notes:
         return ""
     lines = ["### The true map, cross-validated", ""]
@@ -326,12 +328,6 @@ def crossval_markdown(cv: dict | None, notes: dict[str, str]) -> str:
         "| world | method | fit | accuracy [%] | AUC |",
         "|---|---|---|---|---|",
     ]
-
-    def ci(r, k, scale, digits):
-        v, lo, hi = (r.get(k + s, np.nan) for s in ("", "_low", "_high"))
-        if not np.isfinite(v):
-            return "-"
-        return f"{scale * v:.{digits}f} [{scale * lo:.{digits}f}, {scale * hi:.{digits}f}]"
 
     for r in cv["rows"]:
         if r["fit"] == "optimal":
