@@ -58,6 +58,9 @@ from slam.association import (
     nearest_neighbor,
 )
 from slam.isam3d import Pose3Steps, root_marginal
+
+#: iSAM2's elimination methods (``factorization``).
+FACTORIZATIONS = ("qr", "cholesky")
 from slam.models import check_step, inverse_observation, measurement_cov, motion_model
 from slam.models3d import DEFAULT_Z_STD_PER_M
 
@@ -138,6 +141,15 @@ class ISAM2Slam(Pose3Steps):
         whose landmarks come at 5 Hz of 20 Hz steps this hands iSAM2 a fifth of the poses.
         ``finalize`` still solves the graph of every pose and factor (``final_batch``;
         without it the folded poses are composed from their keyframe's smoothed pose).
+    factorization : {"qr", "cholesky"} or None
+        How iSAM2 eliminates its cliques (GTSAM's ``ISAM2Params.factorization``). Cholesky
+        works on the normal equations, whose condition number is the square of the
+        Jacobian's; QR works on the Jacobian itself. A 3-D graph mixes stiff odometry steps
+        (0.1 mm floors on a standing rover) with a 0.1 rad tilt freedom per step and hundreds
+        of blind steps, and Cholesky can fail there ("Indeterminate linear system": the 208k-step
+        mars-v2 coverage log of seed 0 does, at its last, standing step), where QR does not;
+        QR costs about 15 % more per step. None: QR in 3-D mode, Cholesky in planar mode
+        (whose numbers stay those of the Pose2 smoother bit for bit).
     """
 
     name = "isam2"
@@ -154,6 +166,11 @@ class ISAM2Slam(Pose3Steps):
         check_flag("final_batch", p["final_batch"])
         check_flag("root_marginal", p["root_marginal"], allow_none=True)
         check_flag("fold_blind_steps", p["fold_blind_steps"])
+        f = p["factorization"]
+        if f is not None and f not in FACTORIZATIONS:
+            raise ConfigError(
+                f"factorization: expected one of {', '.join(FACTORIZATIONS)} or None, got {f!r}"
+            )
 
     def __init__(
         self,
@@ -169,6 +186,7 @@ class ISAM2Slam(Pose3Steps):
         z_std_per_m: float = DEFAULT_Z_STD_PER_M,
         root_marginal: bool | None = None,
         fold_blind_steps: bool = True,
+        factorization: str | None = None,
     ) -> None:
         self.check_params(
             noise=noise,
@@ -183,7 +201,9 @@ class ISAM2Slam(Pose3Steps):
             z_std_per_m=z_std_per_m,
             root_marginal=root_marginal,
             fold_blind_steps=fold_blind_steps,
+            factorization=factorization,
         )
+        self.factorization = factorization
         if root_marginal is not None and not isinstance(root_marginal, bool):
             raise ConfigError(f"root_marginal: expected true, false or None, got {root_marginal!r}")
         self.root_marginal = root_marginal
@@ -222,10 +242,7 @@ class ISAM2Slam(Pose3Steps):
         import gtsam
 
         self._g = gtsam
-        params = gtsam.ISAM2Params()
-        params.setRelinearizeThreshold(self.relinearize_threshold)
-        params.relinearizeSkip = self.relinearize_skip
-        self._isam = gtsam.ISAM2(params)
+        self._isam = self._new_isam("planar")
         self._initial = initial
         self._k = -1
         self._pose = initial.se2
@@ -243,6 +260,16 @@ class ISAM2Slam(Pose3Steps):
         self._mode: str | None = None  # "planar" or "3d", set by the first step
         self._cov4 = None
 
+    def _new_isam(self, mode: str):
+        """An empty ``gtsam.ISAM2`` with this smoother's settings for ``mode``."""
+        gtsam = self._g
+        params = gtsam.ISAM2Params()
+        params.setRelinearizeThreshold(self.relinearize_threshold)
+        params.relinearizeSkip = self.relinearize_skip
+        f = self.factorization or ("qr" if mode == "3d" else "cholesky")
+        params.setFactorization(f.upper())
+        return gtsam.ISAM2(params)
+
     @property
     def height_mode(self) -> bool:
         """Whether the smoother runs in 3-D (its first step carried elevations)."""
@@ -254,6 +281,7 @@ class ISAM2Slam(Pose3Steps):
         if self._mode is None:
             self._mode = "3d" if elev else "planar"
             if elev:
+                self._isam = self._new_isam("3d")  # nothing is in it yet
                 self._enter_3d()
         if self._mode == "3d":
             return self._step3(step)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from dataclasses import replace
+from pathlib import Path
 
 import gtsam
 import numpy as np
@@ -19,7 +20,7 @@ from locmap.localization import (
     run_localizer_full,
 )
 from locmap.metrics import ate, chi2_bounds, nees
-from locmap.sensorlog import SensorNoise
+from locmap.sensorlog import SensorNoise, read_sensorlog
 from locmap.testing import check_localizer
 from slam.evaluate import landmark_errors
 from slam.isam import ISAM2Slam
@@ -419,3 +420,33 @@ def test_causal_trajectory_is_what_step_returned(mode):
         np.testing.assert_allclose(causal.xyz[:, 2], [e.z for e in est], atol=1e-12)
     assert not np.allclose(causal.xyz, smoothed.xyz)  # the smoother moved the past poses
     assert ate(causal, log.truth_trajectory()).rmse < 0.1
+
+
+_MARS_TAIL = Path(__file__).parents[2] / "data" / "logs" / "mars-v2-seed0-tail.h5"
+
+
+def test_qr_elimination_survives_the_mars_tail_where_cholesky_fails():
+    """The last 1404 steps of the mars-v2 coverage log (data/logs/README.md)."""
+    log = read_sensorlog(_MARS_TAIL)
+    with pytest.raises(RuntimeError, match="Indeterminate linear system"):
+        run_localizer(log, make_localizer("isam2", log=log, factorization="cholesky"), seed=0)
+    loc = make_localizer("isam2", log=log)  # the default in 3-D mode: QR
+    traj, _ = run_localizer(log, loc, seed=0)
+    assert loc._isam.params().getFactorization() == "QR"
+    # 1404 steps, 815 of them blind at the end: the smoothed path stays near the truth
+    assert ate(traj, log.truth_trajectory()).translation.rmse < 0.5
+
+
+@pytest.mark.parametrize("factorization", ["lu", 3, ""])
+def test_bad_factorization_is_a_config_error(factorization):
+    with pytest.raises(ConfigError, match="factorization"):
+        make_localizer("isam2", factorization=factorization)
+
+
+def test_factorizations_agree_on_a_well_posed_log():
+    log = terrain_loop_log(0, n_steps=200)
+    trajs = [
+        run_localizer(log, make_localizer("isam2", log=log, factorization=f), seed=0)[0]
+        for f in ("qr", "cholesky")
+    ]
+    np.testing.assert_allclose(trajs[0].xyz, trajs[1].xyz, atol=1e-6)

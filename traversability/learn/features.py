@@ -93,17 +93,27 @@ def _masked_plane(z: np.ndarray, ox: np.ndarray, oy: np.ndarray):
     eigvals : (..., 3) ascending (variances along the principal axes)
     count : (...,) number of known points
     """
-    w = np.isfinite(z).astype(np.float64)
-    zw = np.where(w > 0, z, 0.0).astype(np.float64)
-    s0 = w.sum(-1)
+    known = np.isfinite(z)
+    w = known.astype(np.float64)
+    zw = np.where(known, z, 0.0).astype(np.float64, copy=False)
+    # all moments in two matrix products over the flattened point sets (one pass over z
+    # each, instead of one matrix-vector product per moment): about 3x faster
+    lead = z.shape[:-1]
+    w2, zw2 = w.reshape(-1, z.shape[-1]), zw.reshape(-1, z.shape[-1])
+    ones = np.ones_like(ox, dtype=np.float64)
+    mw = w2 @ np.stack([ones, ox, oy, ox * ox, ox * oy, oy * oy], 1)
+    mzw = zw2 @ np.stack([ones, ox, oy], 1)
+    s0 = mw[:, 0].reshape(lead)
     inv = 1.0 / np.maximum(s0, 1)
-    mx, my, mz = (w @ ox) * inv, (w @ oy) * inv, zw.sum(-1) * inv
-    cxx = (w @ (ox * ox)) * inv - mx * mx
-    cxy = (w @ (ox * oy)) * inv - mx * my
-    cyy = (w @ (oy * oy)) * inv - my * my
-    cxz = (zw @ ox) * inv - mx * mz
-    cyz = (zw @ oy) * inv - my * mz
-    czz = (zw * zw).sum(-1) * inv - mz * mz
+    sx, sy, sxx, sxy, syy = (mw[:, k].reshape(lead) for k in range(1, 6))
+    sz, sxz, syz = (mzw[:, k].reshape(lead) for k in range(3))
+    mx, my, mz = sx * inv, sy * inv, sz * inv
+    cxx = sxx * inv - mx * mx
+    cxy = sxy * inv - mx * my
+    cyy = syy * inv - my * my
+    cxz = sxz * inv - mx * mz
+    cyz = syz * inv - my * mz
+    czz = np.einsum("np,np->n", zw2, zw2).reshape(lead) * inv - mz * mz
     cov = np.stack(
         [
             np.stack([cxx, cxy, cxz], -1),
