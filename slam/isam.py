@@ -58,13 +58,13 @@ from slam.association import (
     nearest_neighbor,
 )
 from slam.isam3d import Pose3Steps, root_marginal
-
-#: iSAM2's elimination methods (``factorization``).
-FACTORIZATIONS = ("qr", "cholesky")
 from slam.models import check_step, inverse_observation, measurement_cov, motion_model
 from slam.models3d import DEFAULT_Z_STD_PER_M
 
 __all__ = ["ISAM2Slam", "body_to_world_cov"]
+
+#: iSAM2's elimination methods (``factorization``).
+FACTORIZATIONS = ("qr", "cholesky")
 
 #: Standard deviation floor (m, rad) of the prior on X(0): a zero prior covariance (a start
 #: anchored at the truth) is singular.

@@ -20,6 +20,7 @@ FIRST_STEP = 206800
 
 
 def main(src: str) -> None:
+    """Write the excerpt of the log at ``src`` beside this script."""
     log = read_sensorlog(src, frames=False)
     a, b = FIRST_STEP, log.n_steps
     lm = log.landmarks
