@@ -57,6 +57,7 @@ __all__ = [
     "CURVE_AXES",
     "METRICS",
     "auc_matrix",
+    "auc_resampled",
     "fit_budget",
     "fit_slopes",
     "headline",
@@ -104,6 +105,42 @@ def auc_matrix(y: np.ndarray, scores: np.ndarray) -> np.ndarray:
     return np.where((n1 > 0) & (n0 > 0), auc, np.nan)
 
 
+def auc_resampled(
+    y: np.ndarray, scores: np.ndarray, idx: np.ndarray, valid: np.ndarray | None = None
+) -> np.ndarray:
+    """ROC AUC of each resample ``idx`` (B, n) of the strips ``y``, ``scores`` (n,) (ties half).
+
+    The same numbers as ``auc_matrix(y[idx], scores[idx])`` (NaN scores and strips outside
+    ``valid`` left out), bit for bit, without a sort per resample: the strips are sorted once
+    by score, and a resample is the strips' draw counts. Its Mann-Whitney statistic is then,
+    over the groups of tied scores in ascending order, the sum of each group's drawn positives
+    times the drawn negatives below it plus half of those tied with it: integer and
+    half-integer sums, exact in float64 as the rank sums are.
+    """
+    y = np.asarray(y, bool)
+    s = np.asarray(scores, np.float64)
+    idx = np.asarray(idx)
+    b, n = idx.shape
+    ok = np.isfinite(s) if valid is None else np.isfinite(s) & np.asarray(valid, bool)
+    base = np.flatnonzero(ok)
+    if base.size == 0:
+        return np.full(b, np.nan)
+    order = base[np.argsort(s[base], kind="stable")]
+    counts = np.bincount((np.arange(b)[:, None] * n + idx).ravel(), minlength=b * n)
+    counts = counts.reshape(b, n)[:, order].astype(np.float64)
+    ss = s[order]
+    starts = np.r_[0, np.flatnonzero(ss[1:] != ss[:-1]) + 1]
+    yo = y[order]
+    pos = np.add.reduceat(np.where(yo, counts, 0.0), starts, axis=1)
+    neg = np.add.reduceat(np.where(yo, 0.0, counts), starts, axis=1)
+    below = np.cumsum(neg, axis=1) - neg
+    u = (pos * (below + 0.5 * neg)).sum(axis=1)
+    n1, n0 = pos.sum(axis=1), neg.sum(axis=1)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        auc = u / (n1 * n0)
+    return np.where((n1 > 0) & (n0 > 0), auc, np.nan)
+
+
 @dataclass
 class _Seeded:
     """One (map, method, fit): its outputs per seed on the world's test strips."""
@@ -130,8 +167,7 @@ def _scores(g: _Seeded, seed, idx: np.ndarray, y: np.ndarray, t: np.ndarray, mas
         if seed in g.pred:
             correct = (g.pred[seed][idx] > 0.5) == yb
             out["accuracy"] = np.where(m, correct, 0).sum(1) / m.sum(1)
-            s = np.where(m, g.score[seed][idx], np.nan)
-            out["auc"] = auc_matrix(yb, s)
+            out["auc"] = auc_resampled(y, g.score[seed], idx, mask)
         if seed in g.time:
             ok = m & yb & np.isfinite(t[idx])
             err2 = np.where(ok, (g.time[seed][idx] - np.where(ok, t[idx], 0.0)) ** 2, 0.0)

@@ -12,6 +12,7 @@ from sklearn.metrics import roc_auc_score
 from locmap.study.intervals import (
     ATE_FLOOR_M,
     auc_matrix,
+    auc_resampled,
     fit_budget,
     fit_slopes,
     study_intervals,
@@ -33,6 +34,27 @@ def test_auc_matrix_equals_sklearn_with_ties_and_masks():
     np.testing.assert_allclose(auc_matrix(y, s2), want2, rtol=0, atol=1e-12)
     # one class only: NaN
     assert np.isnan(auc_matrix(np.ones((1, 5), bool), np.arange(5.0)[None]))[0]
+
+
+@pytest.mark.parametrize("masked", [False, True])
+def test_auc_resampled_is_auc_matrix_of_the_resamples_bit_for_bit(masked):
+    rng = np.random.default_rng(4)
+    for _ in range(50):
+        n, b = int(rng.integers(1, 50)), int(rng.integers(1, 30))
+        y = rng.random(n) < rng.random()
+        s = np.round(rng.normal(size=n) + y, int(rng.integers(0, 3)))  # ties
+        s[rng.random(n) < 0.1] = np.nan  # strips the map did not score
+        valid = rng.random(n) < 0.7 if masked else None
+        idx = rng.integers(0, n, size=(b, n))
+        m = np.ones((b, n), bool) if valid is None else valid[idx]
+        want = auc_matrix(y[idx], np.where(m, s[idx], np.nan))
+        np.testing.assert_array_equal(auc_resampled(y, s, idx, valid), want)
+    # the identity draw is the plain AUC; one class or nothing valid: NaN
+    y = rng.random(40) < 0.5
+    s = rng.normal(size=40)
+    assert auc_resampled(y, s, np.arange(40)[None])[0] == pytest.approx(roc_auc_score(y, s))
+    assert np.isnan(auc_resampled(np.ones(5, bool), np.arange(5.0), np.arange(5)[None]))[0]
+    assert np.isnan(auc_resampled(y, np.full(40, np.nan), np.arange(40)[None]))[0]
 
 
 def test_fit_budget_closed_form():
