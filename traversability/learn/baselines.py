@@ -277,7 +277,8 @@ def _mlp_input(f: np.ndarray) -> np.ndarray:
     """The UPD MLP's input in float32, so that scikit-learn's MLP trains in float32.
 
     As Keras does by default; about 30 % faster than float64 with the (1000, 1000) layers,
-    and the outputs agree to about 1e-7 (the same decisions on the demo's strips).
+    and the outputs agree to about 1e-4 (predicted times: 1e-4 s; of the demo's 424 test
+    decisions per map, one moved on one of its eight maps).
     """
     return np.asarray(f, np.float32)
 
