@@ -441,35 +441,58 @@ def _strip_views(outcomes: list[dict], seed: int, truth_strips: Path):
     else the first trial.
     """
     from locmap.study.config import TRUE_MAP
-    from traversability.data.dataset_io import read_strip_dataset
+    from traversability.data.dataset_io import read_strip_dataset, read_strip_rows
+    from traversability.data.geometry import count_unknown
 
     mine = [o for o in outcomes if o["rows"] and o["rows"][0]["seed"] == seed]
     truth = read_strip_dataset(truth_strips)
     if len(truth) == 0:
         return None
-    datasets = {TRUE_MAP: truth}
+    # per map: its strips' trial ids and unknown-cell counts, from the strips stage's
+    # coverage file (a map's strips are read only where an older stage did not keep them)
+    maps = {TRUE_MAP: (truth_strips, truth.trial_id, count_unknown(truth.strips), truth)}
     for o in mine:
         label = o["rows"][0]["localizer"]
         if label != TRUE_MAP:
-            datasets[label] = read_strip_dataset(o["strips"])
+            maps[label] = _ids_and_unknown(Path(o["strips"]))
     unknown = np.zeros(len(truth))
-    for ds in datasets.values():
-        unknown += np.isnan(ds.strips).reshape(len(ds), -1).sum(axis=1)
+    for _path, _ids, cells, _ds in maps.values():
+        unknown += cells
     fails = np.flatnonzero(~truth.success)
     pool = fails if fails.size else np.arange(len(truth))
     i = int(pool[np.argmin(unknown[pool])])
     tid = int(truth.trial_id[i])
     strips = {}
-    for label, ds in datasets.items():
-        j = np.flatnonzero(ds.trial_id == tid)
+    for label, (path, ids, _cells, ds) in maps.items():
+        j = np.flatnonzero(ids == tid)
         if j.size:
-            strips[label] = ds.strips[int(j[0])]
+            strips[label] = ds.strips[int(j[0])] if ds is not None else (
+                read_strip_rows(path, [int(j[0])])[0])  # fmt: skip
     trial = {
         "trial_id": tid,
         "success": bool(truth.success[i]),
         "fail_type": _fail_name(truth.fail_type[i]),
     }
     return strips, trial
+
+
+def _ids_and_unknown(strips_h5: Path) -> tuple:
+    """``(path, trial ids, unknown cells per strip, the dataset or None)`` of a map's strips.
+
+    From the strips stage's ``coverage.npz`` when it has ``unknown_cells`` (the dataset is
+    then not read: None); else from the strips themselves.
+    """
+    from locmap.study.stages import COVERAGE_FILE
+    from traversability.data.dataset_io import read_strip_dataset
+    from traversability.data.geometry import count_unknown
+
+    cov = strips_h5.parent / COVERAGE_FILE
+    if cov.exists():
+        with np.load(cov, allow_pickle=False) as z:
+            if "unknown_cells" in z.files:
+                return strips_h5, z["trial_id"], z["unknown_cells"], None
+    ds = read_strip_dataset(strips_h5)
+    return strips_h5, ds.trial_id, count_unknown(ds.strips), ds
 
 
 def _fail_name(v) -> str:

@@ -301,9 +301,14 @@ def _stage_strips(
         seconds = time.perf_counter() - t0
         write_strip_dataset(folder / "strips.h5", ds)
         measured = strip_measured_fraction(hm, ds.start_pose)
+        unknown = count_unknown(ds.strips) if len(ds) else np.zeros(0, np.int64)
         with open(folder / COVERAGE_FILE, "wb") as fh:
-            np.savez(fh, trial_id=np.asarray(ds.trial_id, np.int64), measured_fraction=measured)
-        unknown = count_unknown(ds.strips) if len(ds) else np.zeros(0)
+            np.savez(
+                fh,
+                trial_id=np.asarray(ds.trial_id, np.int64),
+                measured_fraction=measured,
+                unknown_cells=np.asarray(unknown, np.int64),
+            )
         out = {
             "n": len(ds),
             "seconds": seconds,
@@ -319,8 +324,9 @@ def _stage_strips(
     return cache.run("strips", inputs, compute)
 
 
-#: Per strip: ``trial_id`` and ``measured_fraction``, the fraction of its cells the map
-#: measured (not hole-filled).
+#: Per strip: ``trial_id``, ``measured_fraction`` (the fraction of its cells the map
+#: measured, not hole-filled) and ``unknown_cells`` (its NaN cells; absent from the stages
+#: cached before it was added, which the readers then count from the strips).
 COVERAGE_FILE = "coverage.npz"
 
 

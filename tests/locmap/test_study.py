@@ -120,6 +120,43 @@ def test_outputs_carry_config_summary_and_plots(tiny):
     assert '"name"' in rec.read_text()
 
 
+def test_strip_views_read_the_coverage_files_and_pick_what_the_strips_do(tiny, tmp_path):
+    """The unknown-cell counts of coverage.npz pick the same strip as the strips themselves."""
+    import shutil
+
+    from locmap.study.report import _strip_views
+    from locmap.study.stages import COVERAGE_FILE
+    from traversability.data.dataset_io import read_strip_dataset
+    from traversability.data.geometry import count_unknown
+
+    root, _first, _ = tiny
+    folders = sorted((root / "cache" / "strips").glob("*/strips.h5"))
+    assert len(folders) >= 2
+    for f in folders:  # every strips stage keeps its strips' unknown cells
+        with np.load(f.parent / COVERAGE_FILE, allow_pickle=False) as z:
+            ds = read_strip_dataset(f)
+            np.testing.assert_array_equal(z["unknown_cells"], count_unknown(ds.strips))
+            np.testing.assert_array_equal(z["trial_id"], ds.trial_id)
+    # the true map's strips and two maps', with and without the counts (an older cache)
+    outcomes = [
+        {"rows": [{"seed": 0, "localizer": f"map{k}"}], "strips": str(f)}
+        for k, f in enumerate(folders[1:3])
+    ]
+    new = _strip_views(outcomes, 0, folders[0])
+    old_dir = tmp_path / "old"
+    for k, o in enumerate(outcomes):
+        dst = old_dir / str(k)
+        shutil.copytree(Path(o["strips"]).parent, dst)
+        with np.load(dst / COVERAGE_FILE, allow_pickle=False) as z:
+            kept = {n: z[n] for n in z.files if n != "unknown_cells"}
+        np.savez(dst / COVERAGE_FILE, **kept)
+        o["strips"] = str(dst / "strips.h5")
+    old = _strip_views(outcomes, 0, folders[0])
+    assert new[1] == old[1] and set(new[0]) == set(old[0]) == {"true-map", "map0", "map1"}
+    for label in new[0]:
+        np.testing.assert_array_equal(new[0][label], old[0][label])
+
+
 def test_intervals_agree_with_the_table_and_are_written(tiny):
     root, first, again = tiny
     out = root / "tiny"

@@ -27,7 +27,9 @@ from pathlib import Path
 import numpy as np
 
 from locmap._hdf5 import (
+    H5_READ_ERRORS,
     create_dataset,
+    get_member,
     has_member,
     open_h5,
     read_attr,
@@ -48,7 +50,7 @@ from traversability.data.dataset import (
     StripDataset,
 )
 
-__all__ = ["read_strip_dataset", "write_strip_dataset"]
+__all__ = ["read_strip_dataset", "read_strip_rows", "write_strip_dataset"]
 
 _KIND = "locmap.StripDataset"
 
@@ -98,6 +100,75 @@ def write_strip_dataset(path: str | os.PathLike, ds: StripDataset) -> Path:
     return Path(path)
 
 
+def _check_header(h5, path: Path) -> None:
+    """The kind, format version and fail type table of a StripDataset file."""
+    kind = read_attr(h5, "kind", path)
+    if not isinstance(kind, str) or kind != _KIND:
+        raise DatasetFormatError(
+            f"not a StripDataset (kind {short_repr(kind)}, expected {_KIND!r})",
+            path=path,
+            field="@kind",
+        )
+    version = read_int_attr(h5, "format_version", path, field="@format_version")
+    if version != FORMAT_VERSION:
+        raise DatasetFormatError(
+            f"format version {version!r} is not supported (this locmap reads "
+            f"version {FORMAT_VERSION})",
+            path=path,
+            field="@format_version",
+        )
+    names = read_json_attr(h5, "fail_types", path, None, field="@fail_types")
+    if names != list(FAIL_TYPES):
+        raise DatasetFormatError(
+            f"fail type table {short_repr(names)} differs from {list(FAIL_TYPES)}",
+            path=path,
+            field="@fail_types",
+        )
+
+
+def read_strip_rows(path: str | os.PathLike, rows) -> np.ndarray:
+    """The strips at positions ``rows`` of a StripDataset file, without reading the rest.
+
+    For a look at a few strips of a large file (a study's strip views): the strips are stored
+    gzip-compressed in chunks of 64, so this reads one chunk per strip instead of the whole
+    file (about 4 s for 9000 strips).
+
+    Returns
+    -------
+    (len(rows), 170, 80) float32
+
+    Raises
+    ------
+    DatasetFormatError
+        As :func:`read_strip_dataset` for the header and ``/strips``; a row out of range.
+    """
+    path = Path(path)
+    rows = np.asarray(rows, np.int64).reshape(-1)
+    with open_h5(path) as h5:
+        _check_header(h5, path)
+        d = get_member(h5, "strips", path)
+        if len(d.shape) != 3 or tuple(d.shape[1:]) != STRIP_SHAPE or d.dtype.kind != "f":
+            raise DatasetFormatError(
+                f"expected float (N, 170, 80), got {d.dtype} {d.shape}", path=path, field="/strips"
+            )
+        bad = rows[(rows < 0) | (rows >= d.shape[0])]
+        if bad.size:
+            raise DatasetFormatError(
+                f"row {int(bad[0])} out of range for {d.shape[0]} strips",
+                path=path,
+                field="/strips",
+            )
+        out = np.empty((len(rows), *STRIP_SHAPE), np.float32)
+        for k, r in enumerate(rows.tolist()):
+            try:
+                out[k] = d[r]
+            except H5_READ_ERRORS as exc:
+                raise DatasetFormatError(
+                    f"row {r} unreadable ({single_line(exc)})", path=path, field="/strips"
+                ) from None
+    return out
+
+
 def read_strip_dataset(path: str | os.PathLike) -> StripDataset:
     """Read a StripDataset written by :func:`write_strip_dataset`.
 
@@ -111,28 +182,7 @@ def read_strip_dataset(path: str | os.PathLike) -> StripDataset:
     """
     path = Path(path)
     with open_h5(path) as h5:
-        kind = read_attr(h5, "kind", path)
-        if not isinstance(kind, str) or kind != _KIND:
-            raise DatasetFormatError(
-                f"not a StripDataset (kind {short_repr(kind)}, expected {_KIND!r})",
-                path=path,
-                field="@kind",
-            )
-        version = read_int_attr(h5, "format_version", path, field="@format_version")
-        if version != FORMAT_VERSION:
-            raise DatasetFormatError(
-                f"format version {version!r} is not supported (this locmap reads "
-                f"version {FORMAT_VERSION})",
-                path=path,
-                field="@format_version",
-            )
-        names = read_json_attr(h5, "fail_types", path, None, field="@fail_types")
-        if names != list(FAIL_TYPES):
-            raise DatasetFormatError(
-                f"fail type table {short_repr(names)} differs from {list(FAIL_TYPES)}",
-                path=path,
-                field="@fail_types",
-            )
+        _check_header(h5, path)
         strips = read_dataset(h5, "strips", path)
         if strips.ndim != 3 or strips.shape[1:] != STRIP_SHAPE or strips.dtype.kind != "f":
             raise DatasetFormatError(

@@ -14,7 +14,11 @@ from traversability.data.dataset import (
     region_split,
     stratified_split,
 )
-from traversability.data.dataset_io import read_strip_dataset, write_strip_dataset
+from traversability.data.dataset_io import (
+    read_strip_dataset,
+    read_strip_rows,
+    write_strip_dataset,
+)
 from traversability.data.normalize import (
     START_WINDOW,
     StripTorchDataset,
@@ -94,6 +98,22 @@ def test_hdf5_round_trip(tmp_path, with_variance):
     )
     assert np.isnan(back.strips[0, 3, 4])
     assert list(tmp_path.iterdir()) == [path]  # no temporary file left behind
+
+
+def test_read_strip_rows_is_those_rows_of_the_dataset(tmp_path):
+    ds = _tiny()
+    ds.strips[4, 7, 9] = np.nan
+    path = write_strip_dataset(tmp_path / "s.h5", ds)
+    rows = [4, 0, 4]
+    np.testing.assert_array_equal(read_strip_rows(path, rows), ds.strips[rows])
+    assert read_strip_rows(path, []).shape == (0, 170, 80)
+    with pytest.raises(DatasetFormatError, match="row 6 out of range for 6 strips") as info:
+        read_strip_rows(path, [1, 6])
+    assert info.value.field == "/strips"
+    with h5py.File(path, "a") as h5:
+        h5.attrs["format_version"] = 99
+    with pytest.raises(DatasetFormatError, match="format version 99"):
+        read_strip_rows(path, [0])
 
 
 def test_truncated_and_foreign_files(tmp_path):
