@@ -29,6 +29,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
+from types import SimpleNamespace
 
 import numpy as np
 
@@ -247,7 +248,7 @@ def plan_folds(config, res: _Resolved, truth_strips: dict, cache_root: str, thre
 
     ``truth_strips``: the true-map strips stage folder by world.
     """
-    from traversability.data.dataset_io import read_strip_dataset
+    from traversability.data.dataset_io import read_strip_labels
 
     tasks: list[FoldTask] = []
     notes: dict[str, str] = {}
@@ -255,7 +256,8 @@ def plan_folds(config, res: _Resolved, truth_strips: dict, cache_root: str, thre
         return tasks, notes
     for world, strips_dir in truth_strips.items():
         try:
-            fold_indices(read_strip_dataset(Path(strips_dir) / "strips.h5"), res)
+            labels = read_strip_labels(Path(strips_dir) / "strips.h5")
+            fold_indices(SimpleNamespace(success=labels), res)  # the classes are all it reads
         except ConfigError as exc:
             notes[world] = f"not cross-validated: {exc}"
             continue

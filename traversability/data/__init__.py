@@ -87,6 +87,7 @@ _EXPORTS = {
     "region_split": "dataset",
     "stratified_split": "dataset",
     "read_strip_dataset": "dataset_io",
+    "read_strip_labels": "dataset_io",
     "read_strip_rows": "dataset_io",
     "write_strip_dataset": "dataset_io",
     "START_WINDOW": "normalize",

@@ -50,7 +50,7 @@ from traversability.data.dataset import (
     StripDataset,
 )
 
-__all__ = ["read_strip_dataset", "read_strip_rows", "write_strip_dataset"]
+__all__ = ["read_strip_dataset", "read_strip_labels", "read_strip_rows", "write_strip_dataset"]
 
 _KIND = "locmap.StripDataset"
 
@@ -167,6 +167,33 @@ def read_strip_rows(path: str | os.PathLike, rows) -> np.ndarray:
                     f"row {r} unreadable ({single_line(exc)})", path=path, field="/strips"
                 ) from None
     return out
+
+
+def read_strip_labels(path: str | os.PathLike) -> np.ndarray:
+    """The ``success`` labels ``(N,)`` of a StripDataset file, without reading its strips.
+
+    For what needs only the classes (a study's cross-validation plan): on lunar-v2's truth
+    strips this reads about 8 kB instead of 440 MB.
+
+    Raises
+    ------
+    DatasetFormatError
+        As :func:`read_strip_dataset` for the header and ``/success`` (and a count that
+        differs from ``/strips``'s).
+    """
+    path = Path(path)
+    with open_h5(path) as h5:
+        _check_header(h5, path)
+        n = get_member(h5, "strips", path).shape[0]
+        labels = read_dataset(h5, "success", path)
+    kinds, _ = _FIELDS["success"]
+    if labels.shape != (n,) or labels.dtype.kind not in kinds:
+        raise DatasetFormatError(
+            f"expected shape {(n,)} of kind {kinds!r}, got {labels.dtype} {labels.shape}",
+            path=path,
+            field="/success",
+        )
+    return labels
 
 
 def read_strip_dataset(path: str | os.PathLike) -> StripDataset:

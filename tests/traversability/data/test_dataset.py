@@ -16,6 +16,7 @@ from traversability.data.dataset import (
 )
 from traversability.data.dataset_io import (
     read_strip_dataset,
+    read_strip_labels,
     read_strip_rows,
     write_strip_dataset,
 )
@@ -114,6 +115,30 @@ def test_read_strip_rows_is_those_rows_of_the_dataset(tmp_path):
         h5.attrs["format_version"] = 99
     with pytest.raises(DatasetFormatError, match="format version 99"):
         read_strip_rows(path, [0])
+
+
+def test_read_strip_labels_are_the_datasets_labels(tmp_path):
+    ds = _tiny()
+    path = write_strip_dataset(tmp_path / "s.h5", ds)
+    labels = read_strip_labels(path)
+    assert labels.dtype == bool
+    np.testing.assert_array_equal(labels, read_strip_dataset(path).success)
+    np.testing.assert_array_equal(labels, ds.success)
+    with h5py.File(path, "a") as h5:  # a count that is not the strips'
+        del h5["success"]
+        h5["success"] = np.ones(len(ds.success) + 1, bool)
+    with pytest.raises(DatasetFormatError, match="expected shape") as info:
+        read_strip_labels(path)
+    assert info.value.field == "/success" and "s.h5" in str(info.value)
+    with h5py.File(path, "a") as h5:
+        del h5["success"]
+        h5["success"] = np.ones(len(ds.success), np.float32)  # not booleans
+    with pytest.raises(DatasetFormatError, match="kind"):
+        read_strip_labels(path)
+    with h5py.File(path, "a") as h5:
+        h5.attrs["kind"] = "something else"
+    with pytest.raises(DatasetFormatError, match="not a StripDataset"):
+        read_strip_labels(path)
 
 
 def test_truncated_and_foreign_files(tmp_path):
