@@ -31,7 +31,10 @@ landmark seen m times costs O(m) each time it is seen again. So in 3-D mode step
 observations do not update iSAM2 at all (``fold_blind_steps``): a coverage log with
 landmarks at 5 Hz of 20 Hz steps updates it on a fifth of its steps. Marginalising old
 poses (gtsam's fixed-lag smoother) would bound (2) and (3) but fills in the landmarks it
-keeps: 10-15 ms per step on a 60-landmark loop, so it is not used.
+keeps: 10-15 ms per step on a 60-landmark loop, so it is not used. On the demo's coverage log
+(14k steps, lanes 1.5 m apart) (3) is what is left: the update time follows the variables
+re-eliminated (correlation 0.82), relinearisation settings and gtsam-develop 4.3.2.dev in place of
+4.3.0 do not change it (docs/experiments.md, "Speed").
 """
 
 from __future__ import annotations
