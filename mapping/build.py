@@ -317,6 +317,7 @@ def build_map(
     config: MapConfig | None = None,
     *,
     covariances=None,
+    height_variances=None,
     progress: bool | None = None,
 ) -> MapBuild:
     """Build a height map from a log's depth frames placed with ``trajectory``.
@@ -330,6 +331,11 @@ def build_map(
     config : MapConfig, optional
     covariances : (N, 3, 3) array_like, optional
         Per-pose ``x, y, yaw`` covariances (the grid backend's variance layer).
+    height_variances : (N,) array_like, optional
+        Per-pose height variances of a localizer that estimates z
+        (:func:`locmap.localization.run_localizer_full`): the pose's ``z`` variance in the
+        variance layer, and so in the heights' weights (:func:`mapping.poses.lift_trajectory`).
+        Used only with ``covariances``.
     progress : bool, optional
         tqdm bar over the frames; default only when stderr is a terminal (tqdm's
         ``disable=None``).
@@ -359,7 +365,9 @@ def build_map(
     check_intrinsics(fr.K, name="frames.K")
     check_transform(fr.T_base_cam, name="frames.T_base_cam")
     t0 = time.perf_counter()
-    traj, cov6 = lift_trajectory(log, trajectory, covariances, mode=config.lift)
+    traj, cov6 = lift_trajectory(
+        log, trajectory, covariances, mode=config.lift, height_variances=height_variances
+    )
     pose_idx, T_wb = frame_poses(log, traj, max_dt=config.max_dt)
     use = np.zeros(len(fr), bool)
     use[:: config.frame_stride] = True
@@ -450,13 +458,21 @@ def build_height_map(
     config: MapConfig | None = None,
     *,
     covariances=None,
+    height_variances=None,
     progress: bool | None = None,
 ) -> HeightMap:
     """:func:`build_map`'s height map (warns when points fell outside the bounds).
 
     Use :func:`build_map` for the statistics (points in and out of bounds, coverage).
     """
-    result = build_map(log, trajectory, config, covariances=covariances, progress=progress)
+    result = build_map(
+        log,
+        trajectory,
+        config,
+        covariances=covariances,
+        height_variances=height_variances,
+        progress=progress,
+    )
     out = result.stats["points_out_of_bounds"]
     if out:
         total = out + result.stats["points_in"]

@@ -170,7 +170,7 @@ def _error_dict(err) -> dict:
 def _cmd_map(args: argparse.Namespace) -> int:
     from locmap.config import parse_params, replace
     from locmap.errors import InputError
-    from locmap.localization import make_localizer, run_localizer
+    from locmap.localization import make_localizer, run_localizer_full
     from locmap.outputs import StagedOutputs, check_output_file
     from locmap.sensorlog import read_sensorlog
     from locmap.trajectory import read_tum
@@ -198,7 +198,7 @@ def _cmd_map(args: argparse.Namespace) -> int:
     log = read_sensorlog(args.log)
     if log.frames is None or len(log.frames) == 0:
         raise InputError(f"{args.log}: the log has no depth frames (/frames); nothing to map")
-    covs = None
+    covs = z_var = None
     if args.traj:
         traj = read_tum(args.traj)
         if args.cov:
@@ -206,9 +206,11 @@ def _cmd_map(args: argparse.Namespace) -> int:
         source = args.traj
     else:
         localizer = make_localizer(args.localizer, log=log, **parse_params(args.param))
-        traj, covs = run_localizer(log, localizer, seed=args.seed)
+        traj, covs, z_var = run_localizer_full(log, localizer, seed=args.seed)
+        if not getattr(localizer, "covariance_is_uncertainty", True):
+            covs = z_var = None  # a particle filter's spread (FastSLAM): not its error
         source = args.localizer
-    result = build_map(log, traj, cfg, covariances=covs)
+    result = build_map(log, traj, cfg, covariances=covs, height_variances=z_var)
     hm = result.height_map
     st = result.stats
     error = measured = None

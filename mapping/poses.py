@@ -33,6 +33,7 @@ def lift_trajectory(
     covariances=None,
     *,
     mode: str = "auto",
+    height_variances=None,
 ) -> tuple[Trajectory, np.ndarray | None]:
     """Lift planar pose estimates to SE(3), as DESIGN.md says.
 
@@ -53,6 +54,11 @@ def lift_trajectory(
     mode : {"auto", "always", "never"}
         "auto" lifts only a trajectory whose heights are all exactly zero (a planar
         localizer's output); "never" returns it unchanged.
+    height_variances : (N,) array_like, optional
+        The localizer's own height variances (m^2; what :func:`run_localizer_full` returns
+        for a localizer that estimates z). They become the ``z`` variance of a trajectory
+        that is not lifted; a lifted one gets the lift's own. Without them an unlifted
+        pose's height is taken as exact. Used only with ``covariances``.
 
     Returns
     -------
@@ -71,6 +77,14 @@ def lift_trajectory(
             raise InputError(
                 f"covariances: expected finite ({n}, 3, 3) for {n} poses, got {covs.shape}"
             )
+    z_var = None
+    if height_variances is not None:
+        z_var = np.asarray(height_variances, dtype=np.float64)
+        if z_var.shape != (n,) or not np.all(np.isfinite(z_var)) or np.any(z_var < 0):
+            raise InputError(
+                f"height_variances: expected finite, non-negative ({n},) for {n} poses, got "
+                f"shape {z_var.shape}"
+            )
     lift = mode == "always" or (mode == "auto" and _is_planar(trajectory))
     cov6 = None
     if covs is not None:
@@ -79,6 +93,8 @@ def lift_trajectory(
             for b, j in enumerate((0, 1, 5)):
                 cov6[:, i, j] = covs[:, a, b]
     if not lift:
+        if cov6 is not None and z_var is not None:
+            cov6[:, 2, 2] = z_var
         return trajectory, cov6
 
     z, var_z = _integrate_height(log)

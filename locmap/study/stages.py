@@ -155,11 +155,19 @@ def _stage_explore(cache: StageCache, world: str, seed: int, res: _Resolved, pro
     return cache.run("explore", inputs, compute)
 
 
+#: The localize stage's per-step height variances ``(N,)`` (m^2), for a localizer that
+#: estimates z; absent for the others.
+Z_VARIANCES_FILE = "z_variances.npy"
+
+
 def _stage_localize(cache: StageCache, explore_dir: Path, spec: LocalizerSpec, seed: int) -> Path:
     inputs = {"explore": explore_dir.name, "name": spec.name, "params": spec.params, "seed": seed}
+    # outputs 2: also z_variances.npy (a localizer that estimates z); folders of the earlier
+    # layout lack it, so they are not reused
+    inputs["outputs"] = 2
 
     def compute(folder: Path):
-        from locmap.localization import make_localizer, run_localizer
+        from locmap.localization import make_localizer, run_localizer_full
         from locmap.metrics import ate, rpe
         from locmap.sensorlog import read_sensorlog
         from locmap.trajectory import write_tum
@@ -167,7 +175,7 @@ def _stage_localize(cache: StageCache, explore_dir: Path, spec: LocalizerSpec, s
         log = read_sensorlog(explore_dir / "log.h5", frames=False)
         loc = make_localizer(spec.name, log=log, **spec.params)
         t0 = time.perf_counter()
-        traj, covs = run_localizer(log, loc, seed=seed, progress=False)
+        traj, covs, z_var = run_localizer_full(log, loc, seed=seed, progress=False)
         seconds = time.perf_counter() - t0
         write_tum(
             folder / "trajectory.tum",
@@ -175,6 +183,8 @@ def _stage_localize(cache: StageCache, explore_dir: Path, spec: LocalizerSpec, s
             header=f"{spec.name} {json.dumps(spec.params, sort_keys=True)} seed={seed}",
         )
         np.save(folder / "covariances.npy", np.asarray(covs, np.float64), allow_pickle=False)
+        if z_var is not None:  # the map's variance layer takes them as the poses' z variance
+            np.save(folder / Z_VARIANCES_FILE, np.asarray(z_var, np.float64), allow_pickle=False)
         truth = log.truth_trajectory()
         a = ate(traj, truth)
         rpe_5m = (
@@ -220,10 +230,14 @@ def _stage_map(
         log = read_sensorlog(explore_dir / "log.h5")
         traj = read_tum(loc_dir / "trajectory.tum")
         covs = np.load(loc_dir / "covariances.npy", allow_pickle=False)
+        z_file = loc_dir / Z_VARIANCES_FILE
+        z_var = np.load(z_file, allow_pickle=False) if z_file.is_file() else None
         if not cache.record(loc_dir)["result"].get("covariance_is_uncertainty", True):
-            covs = None  # the variance layer then carries the measurement noise only
+            covs = z_var = None  # the variance layer then carries the measurement noise only
         t0 = time.perf_counter()
-        built = build_map(log, traj, res.map, covariances=covs, progress=False)
+        built = build_map(
+            log, traj, res.map, covariances=covs, height_variances=z_var, progress=False
+        )
         seconds = time.perf_counter() - t0
         built.height_map.save(folder / "map.npz")
         # the height of the poses the frames were placed with (planar localizers: lifted and

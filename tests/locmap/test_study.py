@@ -231,6 +231,30 @@ def test_variance_channel_end_to_end(tmp_path):
     assert (tmp_path / "tiny" / "model_gaps.csv").is_file()
 
 
+def test_a_height_estimating_localizers_z_variances_reach_the_map(tmp_path):
+    """EKF-SLAM's per-step height variances are kept and are the poses' z in the variance layer."""
+    from locmap.heightmap import HeightMap
+    from locmap.sensorlog import read_sensorlog
+    from locmap.trajectory import read_tum
+    from mapping.build import build_map
+
+    cfg = tiny_study(localizers=(LocalizerSpec("ekf-slam", "ekf-slam"),), models=())
+    run_study(cfg, tmp_path, progress=False)
+    loc_dir = next((tmp_path / "cache" / "localize").glob("*/"))
+    z_var = np.load(loc_dir / "z_variances.npy", allow_pickle=False)
+    explore = next((tmp_path / "cache" / "explore").glob("*/log.h5"))
+    log = read_sensorlog(explore)
+    assert z_var.shape == (log.n_steps,) and np.all(np.isfinite(z_var)) and z_var.max() > 0
+    traj = read_tum(loc_dir / "trajectory.tum")
+    covs = np.load(loc_dir / "covariances.npy", allow_pickle=False)
+    res = resolve_study(cfg)
+    with_z = build_map(log, traj, res.map, covariances=covs, height_variances=z_var).height_map
+    without = build_map(log, traj, res.map, covariances=covs).height_map
+    study_map = HeightMap.load(next((tmp_path / "cache" / "map").glob("*/map.npz")))
+    np.testing.assert_array_equal(study_map.layers["variance"], with_z.layers["variance"])
+    assert np.nanmean(with_z.layers["variance"]) > np.nanmean(without.layers["variance"])
+
+
 @pytest.mark.parametrize(
     "change, match",
     [({"n_boot": 10}, "n_boot"), ({"coverage_threshold": 1.5}, "coverage_threshold")],
@@ -369,6 +393,7 @@ def test_study_demo_toml_is_the_built_in_default():
         "study-demo",
         "study-lunar-v2-1seed",
         "study-mars-v2-1seed",
+        "study-terrain-height",
     ],
 )
 def test_shipped_study_configs_resolve(name):
@@ -388,6 +413,14 @@ def test_shipped_study_configs_resolve(name):
         assert names.count("perturbed-truth") >= 5
         assert {"ground-truth", "dead-reckoning", "ekf-slam", "fastslam2", "isam2"} <= set(names)
         assert sum(n.startswith("rssi-") for n in names) >= 2
+    if name == "study-terrain-height":
+        # issue 19's comparison: the demo's exploration and map, the localizers that cannot
+        # observe z, no nets; terrain-relative height on by default ("auto")
+        demo = load_config(CONFIGS / "study-demo.toml", StudyConfig)
+        assert cfg.explore == demo.explore and cfg.map == demo.map and cfg.worlds == demo.worlds
+        assert not cfg.models and not cfg.true_map and len(cfg.seeds) == 3
+        assert {"dead-reckoning", "rssi-epfpg"} <= {s.name for s in cfg.localizers}
+        assert res.map.terrain_height == "auto"
 
 
 def test_strip_errors_closed_form():

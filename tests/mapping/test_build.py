@@ -153,6 +153,42 @@ def test_a_worse_localizer_makes_a_map_that_says_it_is_unsure(noisy_framed_log):
     assert np.nanmean(var[near_start]) > 1e3 * pose_part[0]
 
 
+def test_a_localizers_height_variance_is_the_pose_part_of_the_variance_layer(framed_log):
+    # a 3-D trajectory (not lifted) with exact x, y, yaw and a height standard deviation of
+    # 1 cm: every point's pose part is the height error itself (its coefficient is 1 whatever
+    # the slope), fully correlated within a cell, so with a noiseless sensor each measured
+    # cell's variance is exactly (1 cm)^2
+    log = framed_log
+    traj = log.truth_trajectory()
+    n = len(traj)
+    cfg = MapConfig(resolution=0.1, fill=False, depth_sigma=None, min_variance=1e-12)
+    covs = np.zeros((n, 3, 3))
+    z_var = np.full(n, 0.01**2)
+    res = build_map(log, traj, cfg, covariances=covs, height_variances=z_var)
+    assert not res.stats["lifted"]
+    var = res.height_map.layers["variance"]
+    known = np.isfinite(var)
+    assert known.sum() > 100
+    np.testing.assert_allclose(var[known], 0.01**2, rtol=1e-5)
+    without = build_map(log, traj, cfg, covariances=covs).height_map.layers["variance"]
+    assert np.nanmax(without) < 1e-10  # before: an unlifted pose's height counted as exact
+    # a varying variance: cells see a weighted mix, between the smallest and the largest
+    z_var = np.linspace(0.005, 0.02, n) ** 2
+    var = build_map(log, traj, cfg, covariances=covs, height_variances=z_var).height_map
+    v = var.layers["variance"][known]
+    assert v.min() >= 0.005**2 * (1 - 1e-5) and v.max() <= 0.02**2 * (1 + 1e-5)
+    # a lifted (planar) trajectory keeps the lift's own height variance
+    planar = _planar(log)
+    lifted = build_map(log, planar, cfg, covariances=covs).height_map.layers["variance"]
+    given = build_map(log, planar, cfg, covariances=covs, height_variances=z_var)
+    assert given.stats["lifted"]
+    np.testing.assert_array_equal(given.height_map.layers["variance"], lifted)
+    with pytest.raises(InputError, match="height_variances"):
+        build_map(log, traj, cfg, covariances=covs, height_variances=np.zeros(n - 1))
+    with pytest.raises(InputError, match="height_variances"):
+        lift_trajectory(log, traj, covs, height_variances=np.full(n, -1.0))
+
+
 def test_bad_input_is_an_error_before_any_work_or_a_reported_count(framed_log):
     log = framed_log
     traj = log.truth_trajectory()
