@@ -480,8 +480,9 @@ def bench_slam(
     quick : bool
         Small sizes (a smoke test, not the reported figures): at most 2 Monte Carlo runs of
         each default scenario with known association (dead reckoning, EKF-SLAM, iSAM2), 10
-        and 50 EKF landmarks (no 3-D row), 20 FastSLAM particles and landmarks, a 60-step
-        iSAM2 log.
+        and 50 EKF landmarks, 20 FastSLAM particles and landmarks, a 60-step iSAM2 log; the
+        3-D EKF row at K = 500 as in the full run (its target, 2 ms per update, is at that
+        size; about 3 s).
     what : sequence of str, optional
         Groups of :data:`GROUPS` (all by default).
     runs : int
@@ -525,6 +526,7 @@ def bench_slam(
             rows += bench_isam2(seed=seed, n_steps=60, n_landmarks=20)
         if "ekf" in what:
             rows += bench_ekf_scaling((10, 50), seed=seed)
+            rows += bench_ekf3d_step((500,), seed=seed)
         if "fastslam" in what:
             rows += bench_fastslam_scaling((20,), (20,), seed=seed, n_steps=3)
         if "accuracy" in what:

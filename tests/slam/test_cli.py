@@ -12,10 +12,14 @@ def test_bench_slam_quick_prints_json_lines_and_tables(capsys):
     out = capsys.readouterr().out
     rows = [json.loads(line) for line in out.splitlines() if line.startswith("{")]
     kinds = {r["bench"] for r in rows}
-    assert kinds == {"ekf_scaling", "isam2_steps"}
+    assert kinds == {"ekf_scaling", "ekf3d_step", "isam2_steps"}
     ekf = [r for r in rows if r["bench"] == "ekf_scaling"]
     assert [r["landmarks"] for r in ekf] == [10, 50]
     assert all(r["update_ms"] > 0 and r["filterpy_update_ms"] > 0 for r in ekf)
+    # the 3-D row at the size of issue 19's target (2 ms per update at K = 500)
+    (e3,) = [r for r in rows if r["bench"] == "ekf3d_step"]
+    assert e3["landmarks"] == 500 and e3["three_d"] and e3["state_dim"] == 4 + 3 * 500
+    assert e3["update_ms"] > 0 and e3["planar_update_ms"] > 0
     assert "| landmarks | state_dim |" in out
 
 

@@ -52,4 +52,4 @@ def test_the_largest_seed_is_accepted(capsys):
     )
     assert rc == 0, err
     rows = [json.loads(line) for line in out.splitlines()]
-    assert rows and {r["bench"] for r in rows} == {"ekf_scaling"}
+    assert rows and {r["bench"] for r in rows} == {"ekf_scaling", "ekf3d_step"}
