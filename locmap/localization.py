@@ -14,6 +14,7 @@ first lookup that needs them.
 from __future__ import annotations
 
 import inspect
+import math
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Protocol, runtime_checkable
@@ -21,7 +22,7 @@ from typing import Protocol, runtime_checkable
 import numpy as np
 
 from locmap.errors import ConfigError, InputError
-from locmap.geometry import quat_from_rpy, se3_to_xyz_quat, wrap_angle
+from locmap.geometry import quat_from_rpy, se3_to_xyz_quat
 from locmap.registry import Registry
 from locmap.sensorlog import SensorLog
 from locmap.trajectory import Trajectory
@@ -48,6 +49,7 @@ ENTRY_POINT_GROUP = "locmap.localizers"
 
 #: Relative tolerance of the symmetry and positive semi-definiteness checks.
 _COV_RTOL = 1e-9
+_TWO_PI = 2.0 * math.pi
 
 
 @dataclass(frozen=True, eq=False)
@@ -106,14 +108,42 @@ def _check_cov(cov, name: str = "cov") -> np.ndarray:
     P = np.array(cov, dtype=np.float64)
     if P.shape != (3, 3):
         raise InputError(f"{name}: expected shape (3, 3), got {P.shape}")
-    if not np.all(np.isfinite(P)):
+    # Checked on Python floats: numpy's reductions cost ~5 us each on a 3x3, and every
+    # localizer makes one PoseEstimate per step (97k steps per log at thesis scale).
+    a, b, c, d, e, f, g, h, i = P.ravel().tolist()
+    if not all(map(math.isfinite, (a, b, c, d, e, f, g, h, i))):
         raise InputError(f"{name}: non-finite entries")
-    scale = max(float(np.abs(P).max()), 1e-300)
-    if np.abs(P - P.T).max() > _COV_RTOL * scale + 1e-15:
+    scale = max(abs(a), abs(b), abs(c), abs(d), abs(e), abs(f), abs(g), abs(h), abs(i), 1e-300)
+    if max(abs(b - d), abs(c - g), abs(f - h)) > _COV_RTOL * scale + 1e-15:
         raise InputError(f"{name}: not symmetric")
-    if np.linalg.eigvalsh(P).min() < -1e-9 * scale - 1e-15:
-        raise InputError(f"{name}: not positive semi-definite")
+    if not _clearly_positive_definite(a, b, c, e, f, i, scale):
+        if np.linalg.eigvalsh(P).min() < -1e-9 * scale - 1e-15:
+            raise InputError(f"{name}: not positive semi-definite")
     return P
+
+
+def _clearly_positive_definite(a, b, c, e, f, i, scale: float) -> bool:
+    """Whether ``[[a, b, c], [b, e, f], [c, f, i]]`` is clearly positive definite.
+
+    Sylvester's leading minors, each above a margin that no rounding can fake.
+
+    The margins (1e-12 of ``scale`` to the minor's power) are about 1000 times the
+    rounding error of the minors, so True implies what ``eigvalsh`` would say; a matrix
+    near singular (False) goes to ``eigvalsh`` (the semi-definite check with its tolerance).
+    """
+    d2 = a * e - b * b
+    d3 = a * (e * i - f * f) - b * (b * i - f * c) + c * (b * f - e * c)
+    return a > 1e-12 * scale and d2 > 1e-12 * scale**2 and d3 > 1e-12 * scale**3
+
+
+def _wrap_scalar(angle_rad: float) -> float:
+    """:func:`~locmap.geometry.wrap_angle` of one float, without numpy.
+
+    The same value: Python's float ``%`` is numpy's ``mod``, the floor modulo with the
+    divisor's sign.
+    """
+    wrapped = (angle_rad + math.pi) % _TWO_PI - math.pi
+    return wrapped - _TWO_PI if wrapped >= math.pi else wrapped
 
 
 @dataclass(frozen=True, eq=False)
@@ -153,23 +183,23 @@ class PoseEstimate:
     def __post_init__(self) -> None:
         for name in ("x", "y", "yaw"):
             v = float(getattr(self, name))
-            if not np.isfinite(v):
+            if not math.isfinite(v):
                 raise InputError(f"PoseEstimate.{name}: not finite ({v})")
             object.__setattr__(self, name, v)
-        object.__setattr__(self, "yaw", wrap_angle(self.yaw))
+        object.__setattr__(self, "yaw", _wrap_scalar(self.yaw))
         object.__setattr__(self, "cov", _check_cov(self.cov, "PoseEstimate.cov"))
         if self.T_world_base is not None:
             T = np.array(self.T_world_base, dtype=np.float64)
-            if T.shape != (4, 4) or not np.all(np.isfinite(T)):
+            if T.shape != (4, 4) or not all(map(math.isfinite, T.ravel().tolist())):
                 raise InputError("PoseEstimate.T_world_base: expected a finite (4, 4) array")
             object.__setattr__(self, "T_world_base", T)
         if (self.z is None) != (self.z_var is None):
             raise InputError("PoseEstimate: z and z_var go together")
         if self.z is not None:
             z, z_var = float(self.z), float(self.z_var)
-            if not np.isfinite(z):
+            if not math.isfinite(z):
                 raise InputError(f"PoseEstimate.z: not finite ({z})")
-            if not (np.isfinite(z_var) and z_var >= 0):
+            if not (math.isfinite(z_var) and z_var >= 0):
                 raise InputError(f"PoseEstimate.z_var: must be finite and >= 0, got {z_var}")
             object.__setattr__(self, "z", z)
             object.__setattr__(self, "z_var", z_var)

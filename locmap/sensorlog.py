@@ -102,6 +102,15 @@ class SensorNoise:
     def odom_std(self, delta) -> np.ndarray:
         """Standard deviations ``(..., 3)`` of odometry increments ``delta (..., 3)``."""
         delta = np.asarray(delta, dtype=float)
+        if delta.shape == (3,):  # one increment (a filter's step): Python floats, same values
+            dx, dy, dyaw = delta.tolist()
+            d = float(np.hypot(dx, dy))
+            s_xy = self.odom_xy_per_m * d + self.odom_floor_m
+            s_lat = s_xy if self.odom_lateral_per_m is None else self.odom_lateral_per_m * d
+            s_yaw = (
+                self.odom_yaw_per_rad * abs(dyaw) + self.odom_yaw_per_m * d + self.odom_floor_rad
+            )
+            return np.array([s_xy, s_lat, s_yaw])
         d = np.hypot(delta[..., 0], delta[..., 1])
         s_xy = self.odom_xy_per_m * d + self.odom_floor_m
         s_lat = s_xy if self.odom_lateral_per_m is None else self.odom_lateral_per_m * d

@@ -19,7 +19,7 @@ loaded machine a wall-clock median includes the time the scheduler gave to other
 * :func:`bench_ekf3d_step`: EKF step cost at K landmarks in 3-D mode (range, bearing and
   elevation; state x, y, z, yaw and 3-D landmarks) and in planar mode on the same steps.
 * :func:`bench_fastslam_scaling`: FastSLAM cost per step for M particles and K landmarks.
-* :func:`bench_isam2`: iSAM2 cost per step over a 300-step, 50-landmark log.
+* :func:`bench_isam2`: iSAM2 cost per step over 300-step, 50-landmark logs, planar and 3-D.
 
 The accuracy side (scenarios, Monte Carlo runs, the step-by-step runner) is in
 :mod:`slam.bench_mc`.
@@ -427,39 +427,76 @@ def _unknown(st: LogStep) -> LogStep:
 
 
 def bench_isam2(
-    *, seed: int = 0, n_steps: int = 300, n_landmarks: int = 50, associations=("known", "nn")
+    *,
+    seed: int = 0,
+    n_steps: int = 300,
+    n_landmarks: int = 50,
+    associations=("known", "nn"),
+    modes=("planar", "3d"),
+    repeats: int = 5,
 ) -> list[dict]:
-    """iSAM2 milliseconds per step (median, mean, 90th percentile) over a synthetic loop log."""
+    """iSAM2 milliseconds per step (median, mean, 90th percentile) over synthetic loop logs.
+
+    ``planar``: :func:`~locmap.testing.make_synthetic_log` (Pose2); ``3d``:
+    :func:`slam.scenarios3d.terrain_loop_log` (Pose3, landmark elevations), the same number
+    of steps and landmarks. The modes run interleaved ``repeats`` times, and each row gives
+    the median over the repeats of each run's statistic (the machine is shared); a ``3d``
+    row also gives ``ratio_to_planar``, its median CPU time per step over the planar one's
+    of the same run.
+    """
     from locmap.metrics import ate
     from locmap.testing import make_synthetic_log
     from slam.isam import ISAM2Slam
+    from slam.scenarios3d import terrain_loop_log
 
     rows = []
     for assoc in associations:
-        log = make_synthetic_log(
-            seed,
-            n_steps=n_steps,
-            n_landmarks=n_landmarks,
-            n_anchors=0,
-            known_association=assoc == "known",
-        )
-        loc = ISAM2Slam(noise=log.noise, association="known" if assoc == "known" else "nn")
-        traj, _, _, times, cpu = run_steps(log, loc, seed)
-        ms = 1e3 * times
-        rows.append(
-            {
+        known = assoc == "known"
+        make = {"planar": make_synthetic_log, "3d": terrain_loop_log}
+        extra = {"planar": {"n_anchors": 0}, "3d": {}}
+        logs = {
+            m: make[m](
+                seed, n_steps=n_steps, n_landmarks=n_landmarks, known_association=known, **extra[m]
+            )
+            for m in modes
+        }
+        runs: dict[str, list] = {m: [] for m in modes}
+        for _ in range(repeats):
+            for mode, log in logs.items():
+                loc = ISAM2Slam(noise=log.noise, association="known" if known else "nn")
+                traj, _, _, times, cpu = run_steps(log, loc, seed)
+                ms = 1e3 * times
+                runs[mode].append(
+                    (
+                        np.median(ms),
+                        np.mean(ms),
+                        np.percentile(ms, 90),
+                        1e3 * np.median(cpu),
+                        len(loc.landmark_map()[0]),
+                        ate(traj, log.truth_trajectory()).rmse,
+                    )
+                )
+        for mode in modes:
+            med = np.median(np.array(runs[mode]), axis=0)
+            row = {
                 "bench": "isam2_steps",
+                "mode": mode,
                 "association": assoc,
                 "steps": n_steps,
                 "landmarks": n_landmarks,
-                "mapped": len(loc.landmark_map()[0]),
-                "median_ms": float(np.median(ms)),
-                "mean_ms": float(np.mean(ms)),
-                "p90_ms": float(np.percentile(ms, 90)),
-                "median_cpu_ms": 1e3 * float(np.median(cpu)),
-                "ate_m": ate(traj, log.truth_trajectory()).rmse,
+                "repeats": repeats,
+                "mapped": int(runs[mode][-1][4]),
+                "median_ms": float(med[0]),
+                "mean_ms": float(med[1]),
+                "p90_ms": float(med[2]),
+                "median_cpu_ms": float(med[3]),
+                "ate_m": float(runs[mode][-1][5]),
             }
-        )
+            if mode == "3d" and "planar" in runs:
+                row["ratio_to_planar"] = row["median_cpu_ms"] / float(
+                    np.median(np.array(runs["planar"]), axis=0)[3]
+                )
+            rows.append(row)
     return rows
 
 
@@ -480,9 +517,9 @@ def bench_slam(
     quick : bool
         Small sizes (a smoke test, not the reported figures): at most 2 Monte Carlo runs of
         each default scenario with known association (dead reckoning, EKF-SLAM, iSAM2), 10
-        and 50 EKF landmarks, 20 FastSLAM particles and landmarks, a 60-step iSAM2 log; the
-        3-D EKF row at K = 500 as in the full run (its target, 2 ms per update, is at that
-        size; about 3 s).
+        and 50 EKF landmarks, 20 FastSLAM particles and landmarks, 60-step iSAM2 logs
+        (planar and 3-D, one run each); the 3-D EKF row at K = 500 as in the full run (its
+        target, 2 ms per update, is at that size; about 3 s).
     what : sequence of str, optional
         Groups of :data:`GROUPS` (all by default).
     runs : int
@@ -523,7 +560,7 @@ def bench_slam(
         rows += bench_log(log, seed=seed)
     if quick:
         if "isam2" in what:
-            rows += bench_isam2(seed=seed, n_steps=60, n_landmarks=20)
+            rows += bench_isam2(seed=seed, n_steps=60, n_landmarks=20, repeats=1)
         if "ekf" in what:
             rows += bench_ekf_scaling((10, 50), seed=seed)
             rows += bench_ekf3d_step((500,), seed=seed)

@@ -34,6 +34,8 @@ the odometry and the attitude factor.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from locmap.errors import ConfigError, InputError
@@ -72,16 +74,22 @@ Z_UNKNOWN_STD_M = 10.0
 _FLOOR = 1e-4
 _PRIOR_FLOOR = 1e-6
 _E_Z = np.array([0.0, 0.0, 1.0])
+#: The ``x, y, yaw`` block of an ``x, y, z, yaw`` matrix.
+_XY_YAW = np.ix_([0, 1, 3], [0, 1, 3])
 
 
 def rot_roll_pitch(roll, pitch) -> np.ndarray:
     """``Ry(pitch) Rx(roll)`` (3, 3): the base's attitude in its levelled frame (REP-103)."""
-    cr, sr, cp, sp = np.cos(roll), np.sin(roll), np.cos(pitch), np.sin(pitch)
+    # math, not numpy, on the two scalars: a few microseconds less per call, four calls per
+    # iSAM2 step (the same values: both take the platform's libm)
+    roll, pitch = float(roll), float(pitch)
+    cr, sr, cp, sp = math.cos(roll), math.sin(roll), math.cos(pitch), math.sin(pitch)
     return np.array([[cp, sp * sr, sp * cr], [0.0, cr, -sr], [-sp, cp * sr, cp * cr]])
 
 
 def _rot_z(yaw) -> np.ndarray:
-    c, s = np.cos(yaw), np.sin(yaw)
+    yaw = float(yaw)
+    c, s = math.cos(yaw), math.sin(yaw)
     return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
 
 
@@ -119,7 +127,7 @@ def odometry_between3(u, rp_prev, rp_cur, noise: SensorNoise, z_std_per_m: float
     # n = (tilt_x, tilt_y, dyaw, dx, dy, dz_process)
     A = np.zeros((6, 6))
     A[0, 0] = A[1, 1] = 1.0  # tilt about the body x and y axes of k
-    A[:3, 2] = Rc.T @ _E_Z  # the yaw increment turns about the world's vertical
+    A[:3, 2] = Rc[2]  # Rc^T e_z: the yaw increment turns about the world's vertical
     A[3:, 3:] = Rc.T @ Rz.T @ np.array([[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [kx, ky, 1.0]])
     s_x, s_y, s_yaw = np.maximum(noise.odom_std(u), _FLOOR)
     # the IMU's part of the height noise (slam.ekf3d.height_process_var) is left out: here
@@ -160,8 +168,9 @@ def landmark_measurement3(meas, roll_pitch, noise: SensorNoise):
     J[:, 1, 0], J[:, 1, 1] = sb, r * cb
     J[:, 2, 0], J[:, 2, 2] = te, r / np.cos(e) ** 2
     n = np.linalg.norm(p_base, axis=1)
-    u = p_base / n[:, None]
-    D = np.concatenate([np.swapaxes(unit3_basis(u), 1, 2), u[:, None, :]], axis=1)
+    D = np.empty((k, 3, 3))  # rows: the Unit3 basis of p_base (b1, b2), then its direction u
+    D[:, 2] = p_base / n[:, None]
+    _unit3_basis_rows(D[:, 2], D[:, 0], D[:, 1])
     H = (D / n[:, None, None]) @ Rt @ J  # d (Unit3 local, range) / d (r, b, e)
     H[:, 2] *= n[:, None]  # the range row is u^T, not u^T / n
     cov = H @ measurement_cov3(noise) @ np.swapaxes(H, 1, 2)
@@ -175,21 +184,29 @@ def unit3_basis(u) -> np.ndarray:
     (GTSAM's rule, ties to the first), ``b2 = u x b1``.
     """
     u = np.asarray(u, dtype=float).reshape(-1, 3)
-    a = np.eye(3)[np.argmin(np.abs(u), axis=1)]
-    b1 = _cross(u, a)
+    B = np.empty((u.shape[0], 3, 2))
+    _unit3_basis_rows(u, B[:, :, 0], B[:, :, 1])
+    return B
+
+
+#: ``u @ _CROSS_AXIS[a]`` is the cross product ``u x e_a`` (Levi-Civita: entry
+#: ``[a, j, k]`` is ``eps[k, j, a]``).
+_CROSS_AXIS = np.zeros((3, 3, 3))
+for _i, _j, _k in ((0, 1, 2), (1, 2, 0), (2, 0, 1)):
+    _CROSS_AXIS[_k, _j, _i], _CROSS_AXIS[_j, _k, _i] = 1.0, -1.0
+_NEXT, _PREV = [1, 2, 0], [2, 0, 1]
+
+
+def _unit3_basis_rows(u, b1, b2) -> None:
+    """Write :func:`unit3_basis`'s two basis vectors of ``u (K, 3)`` into ``b1``, ``b2``.
+
+    About 15 numpy calls for any K (the per-step cost of iSAM2's 3-D mode is mostly such
+    calls on a few observations); the same numbers as the textbook cross products, since
+    ``u x e_a`` adds only exact zeros to its one term per component.
+    """
+    b1[...] = np.einsum("nj,njk->nk", u, _CROSS_AXIS[np.argmin(np.abs(u), axis=1)])
     b1 /= np.sqrt(np.einsum("ij,ij->i", b1, b1))[:, None]
-    return np.stack([b1, _cross(u, b1)], axis=2)
-
-
-def _cross(a, b) -> np.ndarray:
-    """Row-wise cross product of (K, 3) arrays (np.cross costs ~60 us a call at K = 10)."""
-    return np.column_stack(
-        [
-            a[:, 1] * b[:, 2] - a[:, 2] * b[:, 1],
-            a[:, 2] * b[:, 0] - a[:, 0] * b[:, 2],
-            a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0],
-        ]
-    )
+    b2[...] = u[:, _NEXT] * b1[:, _PREV] - u[:, _PREV] * b1[:, _NEXT]
 
 
 def xyz_yaw_jacobian(R) -> np.ndarray:
@@ -341,6 +358,7 @@ class Pose3Steps:
                 self._flush()  # the joint marginal of the association needs X(k-1)
             assign = self._assign3(z, ids, pose, k, step)
             p_base, covs = landmark_measurement3(z, rp, self.noise)
+            ranges = np.linalg.norm(p_base, axis=1).tolist()
             for i in range(z.shape[0]):
                 j = int(assign[i])
                 if j == NEW:
@@ -357,7 +375,7 @@ class Pose3Steps:
                         X(k),
                         L(j),
                         g.Unit3(p_base[i]),
-                        float(np.linalg.norm(p_base[i])),
+                        ranges[i],
                         g.noiseModel.Gaussian.Covariance(covs[i]),
                     )
                 )
@@ -406,22 +424,21 @@ class Pose3Steps:
 
     def _estimate(self, k: int, step: LogStep, rp, est, cov6) -> PoseEstimate:
         self._final = None
-        R = est.rotation().matrix()
+        T = est.matrix()
+        R = T[:3, :3]
         P4 = xyz_yaw_cov(R, cov6)
         self._pose3, self._cov6, self._cov4 = est, cov6, P4
         self._rp_prev = rp
         self._k = k
         self._t.append(float(step.t))
-        self._causal.append(est.matrix())
-        t = est.translation()
-        idx = np.array([0, 1, 3])
+        self._causal.append(T)
         return PoseEstimate(
-            float(t[0]),
-            float(t[1]),
-            float(np.arctan2(R[1, 0], R[0, 0])),
-            P4[np.ix_(idx, idx)],
-            T_world_base=est.matrix(),
-            z=float(t[2]),
+            float(T[0, 3]),
+            float(T[1, 3]),
+            math.atan2(R[1, 0], R[0, 0]),
+            P4[_XY_YAW],
+            T_world_base=T,
+            z=float(T[2, 3]),
             z_var=max(float(P4[2, 2]), 0.0),
         )
 

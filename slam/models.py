@@ -12,6 +12,8 @@ on ``(M, 3)`` poses as the EKF on one ``(3,)`` pose.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from locmap.errors import ConfigError, InputError
@@ -180,11 +182,14 @@ def check_step(step: LogStep, who: str) -> tuple[np.ndarray, np.ndarray, np.ndar
         names the step and the observation.
     """
     odom = np.asarray(step.odom, dtype=float)
-    if odom.shape != (3,) or not np.all(np.isfinite(odom)):
-        raise InputError(f"{who}: step {step.index}: odometry must be 3 finite numbers, got {odom}")
     rng = np.asarray(step.landmark_range_m, dtype=float).reshape(-1)
     brg = np.asarray(step.landmark_bearing_rad, dtype=float).reshape(-1)
     ids = np.asarray(step.landmark_id).reshape(-1).astype(np.int64)
+    if _plainly_valid(odom, rng, brg, ids):
+        return rng, wrap_angle(brg) if brg.size else brg, ids
+
+    if odom.shape != (3,) or not np.all(np.isfinite(odom)):
+        raise InputError(f"{who}: step {step.index}: odometry must be 3 finite numbers, got {odom}")
     if not rng.shape == brg.shape == ids.shape:
         raise InputError(
             f"{who}: step {step.index}: landmark_range_m, landmark_bearing_rad and landmark_id "
@@ -214,3 +219,22 @@ def check_step(step: LogStep, who: str) -> tuple[np.ndarray, np.ndarray, np.ndar
     if not keep.all():
         rng, brg, ids = rng[keep], brg[keep], ids[keep]
     return rng, wrap_angle(brg) if brg.size else brg, ids
+
+
+def _plainly_valid(odom, rng, brg, ids) -> bool:
+    """Whether a step is :func:`check_step`'s common case, tested on Python floats.
+
+    Every number finite, every range > 0 (nothing to drop), every id >= -1. Each numpy
+    reduction costs a few microseconds, and every SLAM filter checks every step; anything
+    else takes the detailed checks, which name the offending value.
+    """
+    if odom.shape != (3,) or not rng.shape == brg.shape == ids.shape:
+        return False
+    r = rng.tolist()
+    return (
+        all(map(math.isfinite, odom.tolist()))
+        and all(map(math.isfinite, brg.tolist()))
+        and all(map(math.isfinite, r))
+        and (not r or min(r) > 0)
+        and (not r or min(ids.tolist()) >= -1)
+    )

@@ -134,6 +134,42 @@ def test_pose_estimate_validation():
         PoseEstimate(0, 0, 0, np.eye(3), T_world_base=np.eye(3))
 
 
+def test_pose_estimate_fast_checks_decide_as_numpy():
+    """The float fast paths of the covariance check and the yaw wrap against numpy."""
+    from locmap.geometry import wrap_angle
+
+    rng = np.random.default_rng(0)
+    edges = [np.pi, -np.pi, 3 * np.pi, -3 * np.pi, 0.0, -0.0, 1e-300, -1e-17, 1e300]
+    edges += [np.nextafter(np.pi, 0), np.nextafter(-np.pi, 0), np.nextafter(-np.pi, -4)]
+    for a in np.concatenate([rng.normal(0, 10, 2000), edges]):
+        assert loc._wrap_scalar(float(a)) == wrap_angle(a)
+
+    def numpy_verdict(P):  # the check as it was written with numpy reductions
+        scale = max(float(np.abs(P).max()), 1e-300)
+        if np.abs(P - P.T).max() > 1e-9 * scale + 1e-15:
+            return "symmetric"
+        if np.linalg.eigvalsh(P).min() < -1e-9 * scale - 1e-15:
+            return "semi-definite"
+        return "ok"
+
+    verdicts = set()
+    for _ in range(3000):
+        Q, _ = np.linalg.qr(rng.normal(size=(3, 3)))
+        ev = rng.choice([1.0, 1e-3, 1e-9, 1e-12, 0.0, -1e-11, -1e-8, -1e-3], size=3)
+        P = Q @ np.diag(ev * 10 ** rng.uniform(-4, 3)) @ Q.T
+        P = 0.5 * (P + P.T)
+        if rng.random() < 0.1:
+            P[0, 1] += rng.normal() * 1e-6 * np.abs(P).max()
+        want = numpy_verdict(P)
+        verdicts.add(want)
+        if want == "ok":
+            loc._check_cov(P)
+        else:
+            with pytest.raises(InputError, match=want):
+                loc._check_cov(P)
+    assert verdicts == {"ok", "symmetric", "semi-definite"}
+
+
 def test_iter_steps_groups_landmarks_and_hides_truth(short_log):
     steps = list(iter_steps(short_log))
     assert len(steps) == short_log.n_steps

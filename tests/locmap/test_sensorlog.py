@@ -172,6 +172,11 @@ def test_odometry_noise_model():
     )
     np.testing.assert_allclose(n.odom_std([3.0, 4.0, -0.5]), [0.5, 0.5, 0.1])
     np.testing.assert_allclose(np.diag(n.odom_cov([3.0, 4.0, -0.5])), [0.25, 0.25, 0.01])
+    # one increment (the filters' per-step path, on Python floats) equals the batched rows
+    deltas = np.random.default_rng(0).normal(0, 0.2, (200, 3))
+    for noise in (SensorNoise(), SensorNoise(odom_lateral_per_m=0.0)):
+        rows = noise.odom_std(deltas)
+        assert all(np.array_equal(noise.odom_std(d), r) for d, r in zip(deltas, rows))
 
 
 def test_survey_round_trip_and_validation(tmp_path):

@@ -21,6 +21,12 @@ def test_bench_slam_quick_prints_json_lines_and_tables(capsys):
     assert e3["landmarks"] == 500 and e3["three_d"] and e3["state_dim"] == 4 + 3 * 500
     assert e3["update_ms"] > 0 and e3["planar_update_ms"] > 0
     assert "| landmarks | state_dim |" in out
+    isam = {(r["mode"], r["association"]): r for r in rows if r["bench"] == "isam2_steps"}
+    assert set(isam) == {(m, a) for m in ("planar", "3d") for a in ("known", "nn")}
+    assert all(r["steps"] == 60 and r["median_cpu_ms"] > 0 for r in isam.values())
+    for a in ("known", "nn"):
+        r3, r2 = isam[("3d", a)], isam[("planar", a)]
+        assert r3["ratio_to_planar"] == r3["median_cpu_ms"] / r2["median_cpu_ms"]
 
 
 def test_bench_slam_on_a_log_file(tmp_path, capsys):

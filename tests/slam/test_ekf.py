@@ -175,6 +175,26 @@ def test_bad_observations_are_rejected(ranges, bearings, field):
         ekf.step(_step(5, ranges, bearings, range(len(ranges))))
 
 
+def test_check_steps_common_case_is_its_detailed_path():
+    """A plain step (the fast path) and the same step with a range-0 observation added
+    (which only the detailed checks drop) give the same observations."""
+    from slam.models import check_step
+
+    rng = np.random.default_rng(0)
+    for _ in range(50):
+        k = int(rng.integers(0, 6))
+        r, b = rng.uniform(0.5, 9, k), rng.uniform(-7, 7, k)
+        ids = rng.integers(-1, 20, k)
+        plain = check_step(_step(3, r, b, ids), "ekf-slam")
+        detailed = check_step(
+            _step(3, np.append(r, 0.0), np.append(b, 0.3), np.append(ids, 4)), "ekf-slam"
+        )
+        for a, d in zip(plain, detailed):
+            assert a.dtype == d.dtype and np.array_equal(a, d)
+    with pytest.raises(InputError, match=r"landmark_id\[0\] = -2"):
+        check_step(_step(3, [2.0], [0.1], [-2]), "ekf-slam")
+
+
 def test_known_association_without_ids_is_an_input_error():
     ekf = EKFSlam(association="known")
     ekf.reset(PoseEstimate(0, 0, 0, np.zeros((3, 3))))
