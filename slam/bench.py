@@ -39,6 +39,7 @@ from locmap.errors import ConfigError
 from locmap.localization import LogStep, PoseEstimate
 from locmap.sensorlog import SensorLog, SensorNoise
 from slam.bench_mc import (
+    ACCURACY_LOCALIZERS,
     DEFAULT_SCENARIOS,
     SCENARIOS,
     SLAM_LOCALIZERS,
@@ -49,6 +50,7 @@ from slam.bench_mc import (
 )
 
 __all__ = [
+    "ACCURACY_LOCALIZERS",
     "DEFAULT_SCENARIOS",
     "SCENARIOS",
     "SLAM_LOCALIZERS",

@@ -19,6 +19,7 @@ from locmap.sensorlog import SensorLog, SensorNoise
 from locmap.trajectory import Trajectory
 
 __all__ = [
+    "ACCURACY_LOCALIZERS",
     "DEFAULT_SCENARIOS",
     "SCENARIOS",
     "SLAM_LOCALIZERS",
@@ -28,8 +29,11 @@ __all__ = [
     "scenario_log",
 ]
 
-#: Localizers the accuracy benchmark compares.
+#: The SLAM localizers (and the dead-reckoning reference) the benchmarks compare.
 SLAM_LOCALIZERS = ("dead-reckoning", "ekf-slam", "fastslam1", "fastslam2", "isam2")
+#: What the accuracy benchmark compares: beside them, EKF-SLAM with first-estimates
+#: Jacobians (``ekf-slam-fej``: ``EKFSlam(fej=True)``), for its consistency.
+ACCURACY_LOCALIZERS = (*SLAM_LOCALIZERS[:2], "ekf-slam-fej", *SLAM_LOCALIZERS[2:])
 
 #: Scenarios of :func:`bench_accuracy` (see :mod:`slam.scenarios`): PythonRobotics' EKF-SLAM
 #: example as it runs it (first observation after the first move, no lateral odometry
@@ -47,10 +51,10 @@ def _make(name: str, noise: SensorNoise, association: str):
         from locmap.localizers import DeadReckoning
 
         return DeadReckoning(noise=noise)
-    if name == "ekf-slam":
+    if name in ("ekf-slam", "ekf-slam-fej"):
         from slam.ekf import EKFSlam
 
-        return EKFSlam(noise=noise, association=association)
+        return EKFSlam(noise=noise, association=association, fej=name == "ekf-slam-fej")
     if name in ("fastslam1", "fastslam2"):
         from slam.fastslam import FastSLAM1, FastSLAM2
 
@@ -151,7 +155,7 @@ def bench_accuracy(
     *,
     seed: int = 0,
     associations=("known", "nn"),
-    localizers=SLAM_LOCALIZERS,
+    localizers=ACCURACY_LOCALIZERS,
     scenarios=DEFAULT_SCENARIOS,
     workers: int = 1,
     progress: bool | None = None,
@@ -166,7 +170,7 @@ def bench_accuracy(
     seed : int
     associations : sequence of {"known", "nn"}
     localizers : sequence of str
-        Of :data:`SLAM_LOCALIZERS`.
+        Of :data:`ACCURACY_LOCALIZERS`.
     scenarios : sequence of str
         Of :data:`SCENARIOS`.
     workers : int

@@ -34,7 +34,7 @@ from scipy.linalg import blas
 from locmap.errors import ConfigError, InputError
 from locmap.geometry import wrap_angle
 from locmap.localization import LogStep, PoseEstimate, register
-from locmap.localizers import bind_params
+from locmap.localizers import bind_params, check_flag
 from locmap.sensorlog import SensorNoise, as_noise
 from slam.association import (
     DEFAULT_GATE,
@@ -124,6 +124,16 @@ class EKFSlam:
     z_std_per_m : float
         3-D mode: height process noise, metres of standard deviation per metre driven
         (what the odometry-along-attitude height model misses).
+    fej : bool
+        First-estimates Jacobians (Huang, Mourikis and Roumeliotis 2008): the motion
+        Jacobian takes the pose displacement between consecutive predictions, and each
+        observation Jacobian the step's predicted pose and the landmark's first estimate,
+        in place of the latest estimates. The standard EKF's Jacobians, evaluated at
+        estimates that move, make the global position and yaw look observable, so its
+        covariance shrinks below its error (NEES above the chi-square bounds on the
+        PythonRobotics scenario, docs/experiments.md); FEJ keeps those directions
+        unobservable. The innovations still use the latest estimates. Off by default (the
+        published tables are the standard EKF's).
 
     Notes
     -----
@@ -139,6 +149,7 @@ class EKFSlam:
         """Check the parameters without building anything (ConfigError naming the bad one)."""
         p = bind_params(cls, params)
         check_common_params(p)
+        check_flag("fej", p.get("fej", False))
 
     def __init__(
         self,
@@ -148,6 +159,7 @@ class EKFSlam:
         new_threshold: float = DEFAULT_NEW_THRESHOLD,
         jcbb_prob: float = 0.95,
         z_std_per_m: float = DEFAULT_Z_STD_PER_M,
+        fej: bool = False,
     ) -> None:
         self.check_params(
             noise=noise,
@@ -156,7 +168,9 @@ class EKFSlam:
             new_threshold=new_threshold,
             jcbb_prob=jcbb_prob,
             z_std_per_m=z_std_per_m,
+            fej=fej,
         )
+        self.fej = fej
         self.noise = as_noise(noise)
         self._R = measurement_cov(self.noise)
         self._R3 = measurement_cov3(self.noise)
@@ -192,6 +206,9 @@ class EKFSlam:
             landmark elevations).
         """
         self._x = initial.se2.astype(float)
+        # fej: the linearization points, laid out as the state: the pose predicted for the
+        # current step, then each landmark's first estimate
+        self._x_first = self._x.copy()
         # Fortran order: the in-place BLAS update needs it, and P's columns are what an
         # update reads
         self._P = np.asfortranarray(initial.cov, dtype=float).copy(order="F")
@@ -221,6 +238,7 @@ class EKFSlam:
         P4[np.ix_(idx, idx)] = P
         P4[2, 2] = self._z0[1]
         self._x, self._P = x4, P4
+        self._x_first = x4.copy()
         self._3d, self._dp, self._dl = True, 4, 3
 
     @property
@@ -332,6 +350,7 @@ class EKFSlam:
         if len(ids) != k:
             raise InputError(f"set_state: {len(ids)} ids for {k} landmarks")
         self._x, self._P = mean, cov
+        self._x_first = mean.copy()
         self._ids = ids
         self._slot = {i: j for j, i in enumerate(ids) if i >= 0}
         self._first = False
@@ -353,6 +372,8 @@ class EKFSlam:
             self._predict3(u, np.asarray(roll_pitch, dtype=float))
             return
         new, F, G = motion_model(self._x[:3], u)
+        if self.fej:
+            self._first_estimates_motion(F, new, yaw=2)
         P = self._P
         Prr = F @ P[:3, :3] @ F.T + G @ self.noise.odom_cov(u) @ G.T
         P[:3, :3] = 0.5 * (Prr + Prr.T)
@@ -364,6 +385,8 @@ class EKFSlam:
 
     def _predict3(self, u: np.ndarray, roll_pitch: np.ndarray) -> None:
         new, F, G = motion_model3(self._x[:4], u, roll_pitch)
+        if self.fej:
+            self._first_estimates_motion(F, new, yaw=3)
         P = self._P
         Prr = F @ P[:4, :4] @ F.T + G @ self.noise.odom_cov(u) @ G.T
         Prr[2, 2] += height_process_var(u, self.noise, self.z_std_per_m)
@@ -373,6 +396,17 @@ class EKFSlam:
             P[:4, 4:] = Prl
             P[4:, :4] = Prl.T
         self._x[:4] = new
+
+    def _first_estimates_motion(self, F: np.ndarray, new: np.ndarray, yaw: int) -> None:
+        """FEJ: ``F``'s yaw column from the displacement between consecutive predictions.
+
+        The standard column is ``J (p_{k+1|k} - p_{k|k})`` with ``J`` the 90-degree turn;
+        FEJ puts the previous prediction ``p_{k|k-1}`` in place of the updated ``p_{k|k}``.
+        """
+        prev = self._x_first
+        F[0, yaw] = -(new[1] - prev[1])
+        F[1, yaw] = new[0] - prev[0]
+        prev[: yaw + 1] = new
 
     def update(self, j: int, z) -> float:
         """Update with observation ``z = (range, bearing)`` of landmark slot ``j``; O(K^2).
@@ -389,11 +423,17 @@ class EKFSlam:
             a = 4 + 3 * j
             idx = np.array([0, 1, 2, 3, a, a + 1, a + 2])
             zhat, Hx, Hl = observation_model3(x[:4], x[a : a + 3])
+            if self.fej:
+                f = self._x_first
+                _, Hx, Hl = observation_model3(f[:4], f[a : a + 3])
             R, yaw = self._R3, 3
         else:
             a = 3 + 2 * j
             idx = np.array([0, 1, 2, a, a + 1])
             zhat, Hx, Hl = observation_model(x[:3], x[a : a + 2])
+            if self.fej:
+                f = self._x_first
+                _, Hx, Hl = observation_model(f[:3], f[a : a + 2])
             R, yaw = self._R, 2
         H = np.hstack([Hx, Hl])  # (2, 5) / (3, 7): the only non-zero columns of the full H
         M = P[:, idx] @ H.T  # (n, 2) = P H^T
@@ -445,6 +485,7 @@ class EKFSlam:
             Pll[s, s] += Gz[b] @ R @ Gz[b].T
         Pn[n:, n:] = 0.5 * (Pll + Pll.T)
         self._x = np.concatenate([x, lm.reshape(-1)])
+        self._x_first = np.concatenate([self._x_first, lm.reshape(-1)])
         self._P = Pn
         for i in ids:
             i = int(i)

@@ -179,6 +179,21 @@ def test_slam_accuracy_scores_isam2_smoothed_and_causal():
     assert {r["lm_true"] for r in rows} == {4.0, 8.0}
 
 
+def test_slam_accuracy_runs_the_ekf_with_first_estimates_jacobians():
+    from slam.bench import ACCURACY_LOCALIZERS, bench_accuracy
+
+    assert "ekf-slam-fej" in ACCURACY_LOCALIZERS
+    rows = bench_accuracy(
+        1,
+        associations=("known",),
+        localizers=("ekf-slam", "ekf-slam-fej"),
+        scenarios=("pythonrobotics",),
+    )
+    std, fej = rows
+    assert (std["localizer"], fej["localizer"]) == ("ekf-slam", "ekf-slam-fej")
+    assert fej["ate_m"] != std["ate_m"] and fej["nees"] != std["nees"]  # another filter
+
+
 def test_slam_accuracy_rejects_an_unknown_scenario():
     from locmap.errors import ConfigError
     from slam.bench import bench_accuracy

@@ -115,13 +115,73 @@ def test_check_localizer_known_and_unknown(short_log):
     assert res["ate_m"] < 0.05
 
 
+@pytest.mark.parametrize("fej", [False, True])
 @pytest.mark.parametrize("association", ["known", "nn", "jcbb"])
-def test_noiseless_run_converges_to_truth(association):
+def test_noiseless_run_converges_to_truth(association, fej):
     log = make_synthetic_log(
         seed=4, n_steps=200, noiseless=True, known_association=association == "known"
     )
-    traj, _ = run_localizer(log, EKFSlam(noise=log.noise, association=association))
+    traj, _ = run_localizer(log, EKFSlam(noise=log.noise, association=association, fej=fej))
     assert ate(traj, log.truth_trajectory()).rmse < 1e-3
+
+
+def test_first_estimates_jacobians_against_a_dense_ekf():
+    """fej: two updates in one step linearise at the step's prediction and the landmarks'
+    first estimates (filterpy's dense EKF with those Jacobians), and the next prediction's
+    yaw column is the displacement between the two predictions."""
+    base = _state()
+    ekf = EKFSlam(noise=SensorNoise(), association="known", fej=True)
+    ekf.set_state(base.mean, base.cov)  # the first estimates: this state's landmarks
+    first = base.mean.copy()
+    ekf.predict([0.4, 0.02, -0.08])  # a prediction from an un-updated state: standard
+    x_pred = ekf.mean[:3].copy()
+    n = first.size
+    ref = ExtendedKalmanFilter(dim_x=n, dim_z=2)
+    ref.x, ref.P = ekf.mean.copy(), ekf.cov.copy()
+    for j, noise in ((3, [0.09, -0.03]), (1, [-0.05, 0.02])):
+        s = slice(3 + 2 * j, 5 + 2 * j)
+        z = observation_model(ekf.mean[:3], ekf.mean[s])[0] + noise
+        _, Hx, Hl = observation_model(x_pred, first[s])
+        H = np.zeros((2, n))
+        H[:, :3], H[:, s] = Hx, Hl
+
+        def hx(x, s=s):
+            return observation_model(x[:3], x[s])[0]
+
+        ref.update(z, lambda x, H=H: H, hx, R=ekf._R)
+        ekf.update(j, z)
+        np.testing.assert_allclose(ekf.mean, ref.x, atol=1e-12)
+        np.testing.assert_allclose(ekf.cov, ref.P, atol=1e-12)
+    assert not np.allclose(ekf.mean[:3], x_pred)  # the updates moved the pose
+    u = np.array([0.3, -0.02, 0.05])
+    x1, P1 = ekf.mean.copy(), ekf.cov.copy()
+    ekf.predict(u)
+    new, F, G = motion_model(x1[:3], u)
+    F[0, 2], F[1, 2] = -(new[1] - x_pred[1]), new[0] - x_pred[0]
+    Ff, Gf = np.eye(n), np.zeros((n, 3))
+    Ff[:3, :3], Gf[:3] = F, G
+    want = Ff @ P1 @ Ff.T + Gf @ SensorNoise().odom_cov(u) @ Gf.T
+    np.testing.assert_allclose(ekf.mean[:3], new, atol=1e-14)
+    np.testing.assert_allclose(ekf.cov, want, atol=1e-14)
+
+
+def test_first_estimates_jacobians_make_the_pythonrobotics_run_consistent():
+    """With fej the run-averaged pose NEES of 20 runs of the PythonRobotics scenario lies in
+    the chi-square bounds (the standard EKF's, 4.54 over these 20 runs and 4.99 over 50,
+    lies above them: docs/experiments.md; its Jacobians at moving estimates make the global
+    position and yaw look observable)."""
+    from slam.bench_mc import run_steps, scenario_log
+    from slam.evaluate import score_run
+
+    runs = 20
+    nees = []
+    for seed in range(runs):
+        log = scenario_log("pythonrobotics", seed)
+        ekf = EKFSlam(noise=log.noise, association="known", fej=True)
+        traj, est, covs, _, _ = run_steps(log, ekf, seed)
+        nees.append(score_run(log, traj, covs, None, filtered_se2=est)["nees"])
+    lo, hi = chi2_bounds(3, runs)
+    assert lo <= np.mean(nees) <= hi, np.mean(nees)
 
 
 def test_mean_nees_over_50_runs_lies_in_chi2_bounds():
@@ -219,6 +279,7 @@ def test_same_new_landmark_twice_in_one_step():
         {"noise": {"bogus": 1}},
         {"jcbb_prob": 1.5},
         {"jcbb_prob": "high"},
+        {"fej": "yes"},
     ],
 )
 def test_bad_parameters_are_config_errors(params):
