@@ -81,7 +81,8 @@ _XY_YAW = np.ix_([0, 1, 3], [0, 1, 3])
 def rot_roll_pitch(roll, pitch) -> np.ndarray:
     """``Ry(pitch) Rx(roll)`` (3, 3): the base's attitude in its levelled frame (REP-103)."""
     # math, not numpy, on the two scalars: a few microseconds less per call, four calls per
-    # iSAM2 step (the same values: both take the platform's libm)
+    # iSAM2 step (the same values with this numpy build, whose float64 sin and cos are
+    # libm's: checked bit for bit on 200k angles and on whole 3-D iSAM2 runs)
     roll, pitch = float(roll), float(pitch)
     cr, sr, cp, sp = math.cos(roll), math.sin(roll), math.cos(pitch), math.sin(pitch)
     return np.array([[cp, sp * sr, sp * cr], [0.0, cr, -sr], [-sp, cp * sr, cp * cr]])
