@@ -2,7 +2,7 @@
 
 Registered localizers (``locmap.make_localizer(name, log=log, **params)``):
 
-* ``ekf-slam``: :class:`~slam.ekf.EKFSlam`, O(K^2) sparse Joseph updates;
+* ``ekf-slam``: :class:`~slam.ekf.EKFSlam`, O(K^2) sparse symmetric (lower-triangle) updates;
 * ``fastslam1`` / ``fastslam2``: :class:`~slam.fastslam.FastSLAM1` /
   :class:`~slam.fastslam.FastSLAM2`, vectorised over particles;
 * ``isam2``: :class:`~slam.isam.ISAM2Slam`, GTSAM's incremental smoother.

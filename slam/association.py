@@ -304,8 +304,9 @@ def gaussian_innovations(mean, cov, z, R):
     mean : (3 + 2K,) array_like
         Pose then landmarks.
     cov : (3 + 2K, 3 + 2K) array_like
-        Joint covariance (only the pose block, the pose-landmark blocks and the landmarks'
-        own 2x2 blocks are read: O(K)).
+        Joint covariance, symmetric; only its lower triangle is read (so a filter that
+        stores just that triangle passes its storage), and of it only the pose block, the
+        pose-landmark blocks and the landmarks' own 2x2 blocks: O(K).
     z : (m, 2) array_like
         Observations ``range, bearing``.
     R : (2, 2) array_like
@@ -327,15 +328,16 @@ def gaussian_innovations(mean, cov, z, R):
     lms = x[3:].reshape(k, 2)
     zhat, Hx, Hl = observation_model(x[:3], lms)
     a = 3 + 2 * np.arange(k)
-    Prl = P[:3, 3:].reshape(3, k, 2).transpose(1, 0, 2)  # (K, 3, 2)
+    Prl = P[3:, :3].T.reshape(3, k, 2).transpose(1, 0, 2)  # (K, 3, 2)
     Pll = np.empty((k, 2, 2))
     Pll[:, 0, 0] = P[a, a]
-    Pll[:, 0, 1] = P[a, a + 1]
+    Pll[:, 0, 1] = P[a + 1, a]
     Pll[:, 1, 0] = P[a + 1, a]
     Pll[:, 1, 1] = P[a + 1, a + 1]
     cross = Hx @ Prl @ np.swapaxes(Hl, -1, -2)
+    Prr = np.tril(P[:3, :3]) + np.tril(P[:3, :3], -1).T
     S = (
-        Hx @ P[:3, :3] @ np.swapaxes(Hx, -1, -2)
+        Hx @ Prr @ np.swapaxes(Hx, -1, -2)
         + cross
         + np.swapaxes(cross, -1, -2)
         + Hl @ Pll @ np.swapaxes(Hl, -1, -2)
@@ -353,7 +355,7 @@ def gaussian_joint_nis(mean, cov, R, nu, *, model=None, pose_dim: int = 3, lm_di
     Parameters
     ----------
     mean, cov, R
-        As for :func:`gaussian_innovations`.
+        As for :func:`gaussian_innovations` (only the lower triangle of ``cov`` is read).
     nu : (m, K, d) ndarray
         Its innovations (``d = lm_dim``: one measurement component per landmark coordinate).
     model : callable, optional
@@ -383,7 +385,9 @@ def gaussian_joint_nis(mean, cov, R, nu, *, model=None, pose_dim: int = 3, lm_di
             H[d * r : d * r + d, :p] = Hx[r]
             H[d * r : d * r + d, where[j] : where[j] + d] = Hl[r]
             v[d * r : d * r + d] = nu[i, j]
-        S = H @ P[np.ix_(cols, cols)] @ H.T + np.kron(np.eye(n), R)
+        B = P[np.ix_(cols, cols)]  # cols ascend: B's lower triangle is P's
+        B = np.tril(B) + np.tril(B, -1).T
+        S = H @ B @ H.T + np.kron(np.eye(n), R)
         return float(v @ np.linalg.solve(S, v))
 
     return joint_nis

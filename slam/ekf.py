@@ -5,9 +5,20 @@ The state is ``[x, y, yaw, l1x, l1y, ..., lKx, lKy]`` with covariance ``P`` ((3 
 * Prediction (Eq. 4.6) changes only the robot block and its cross-covariances:
   ``P_rr <- F P_rr F^T + G Q G^T``, ``P_rl <- F P_rl``, O(K).
 * A range-bearing update (Eqs. 4.7-4.9) touches the five columns of the robot and the observed
-  landmark: ``M = P H^T`` is read from those columns, and the Joseph form
-  ``(I - K H) P (I - K H)^T + K R K^T`` is expanded with the sparse ``H`` into
-  ``P - K M^T - M K^T + K S K^T``, which one in-place BLAS rank-6 product applies: O(K^2).
+  landmark: ``M = P H^T`` is read from those columns, and ``P <- P - W W^T`` with
+  ``W = K C`` (``S = C C^T``, Cholesky; ``K = M S^-1``) is one in-place BLAS rank-2
+  symmetric product (``dsyrk``) over the lower triangle: O(K^2).
+* **Storage**: ``P`` is kept as its lower triangle (diagonal included); the entries above
+  the diagonal are stale and never read (:func:`_columns` and :func:`_sym` rebuild what a
+  computation needs; :attr:`EKFSlam.cov` returns the full matrix). The update writes half
+  the matrix, which at K = 500 (an 18 MB covariance) is half the memory traffic of the step
+  that dominates the filter. With the optimal gain the Joseph form
+  ``(I - K H) P (I - K H)^T + K R K^T = P - K M^T - M K^T + K S K^T`` is algebraically
+  ``P - M S^-1 M^T = P - W W^T``. The expanded Joseph form (what this filter used before)
+  had no positive-definiteness guarantee either: that needs the factored product, O(n^3).
+  The triangle product keeps ``P`` exactly symmetric; the filterpy Joseph reference, the
+  NEES tests and a long-run check of ``P``'s eigenvalues in ``tests/slam/test_ekf.py``
+  check the result.
 * A new landmark ``l = g(x, z)`` is appended with its full cross-covariance ``G_x P_r.`` and
   ``G_x P_rr G_x^T + G_z R G_z^T``.
 
@@ -20,8 +31,8 @@ reference that the tests and the benchmark compare this update with.
 :mod:`slam.models3d`: the IMU's roll and pitch (the mean of the step's two readings) are
 known inputs of the height's motion, whose process variance per step is
 ``(z_std_per_m d)^2`` plus the IMU's share (:func:`slam.ekf3d.height_process_var`); each
-range-bearing-elevation update touches seven columns, the same sparse Joseph product with
-rank 9: O(K^2). Unknown association gates on the 3-D innovation (:mod:`slam.ekf3d`). The
+range-bearing-elevation update touches seven columns, the same symmetric product with
+rank 3: O(K^2). Unknown association gates on the 3-D innovation (:mod:`slam.ekf3d`). The
 planar mode (no elevations: format-1 logs, the PythonRobotics-like scenarios) computes
 exactly what it did before the 3-D mode existed.
 """
@@ -82,7 +93,7 @@ _blas_controller = None
 def _blas_limit():
     """A context that runs scipy's / numpy's OpenBLAS on one thread.
 
-    The rank-6 update is memory-bound, so a second thread gains little; but OpenBLAS's
+    The rank-2 / rank-3 update is memory-bound, so a second thread gains little; but OpenBLAS's
     threads spin-wait on each other, and on a loaded 2-core machine one update measured
     25-30 ms with two threads against 0.4 ms with one. The limit is process-wide while it
     holds (threadpoolctl), and it costs about 50 us, so it is used only for large states.
@@ -93,6 +104,22 @@ def _blas_limit():
 
         _blas_controller = ThreadpoolController().select(user_api="blas")
     return _blas_controller.limit(limits=1)
+
+
+def _sym(B: np.ndarray) -> np.ndarray:
+    """The symmetric matrix whose lower triangle ``B`` (square) holds."""
+    return np.tril(B) + np.tril(B, -1).T
+
+
+def _columns(P: np.ndarray, idx: np.ndarray) -> np.ndarray:
+    """Columns ``idx`` of the symmetric matrix whose lower triangle ``P`` holds: ``(n, len(idx))``.
+
+    Column ``j``'s rows from ``j`` down are stored; the rows above come from row ``j``.
+    """
+    C = P[:, idx]
+    for c, j in enumerate(idx.tolist()):
+        C[:j, c] = P[j, :j]
+    return C
 
 
 class EKFSlam:
@@ -210,7 +237,7 @@ class EKFSlam:
         # current step, then each landmark's first estimate
         self._x_first = self._x.copy()
         # Fortran order: the in-place BLAS update needs it, and P's columns are what an
-        # update reads
+        # update reads; only the lower triangle is kept (module docstring)
         self._P = np.asfortranarray(initial.cov, dtype=float).copy(order="F")
         self._ids: list[int] = []
         self._slot: dict[int, int] = {}
@@ -235,7 +262,7 @@ class EKFSlam:
         idx = np.array([0, 1, 3])
         x4 = np.array([x[0], x[1], self._z0[0], x[2]])
         P4 = np.zeros((4, 4), order="F")
-        P4[np.ix_(idx, idx)] = P
+        P4[np.ix_(idx, idx)] = _sym(P)
         P4[2, 2] = self._z0[1]
         self._x, self._P = x4, P4
         self._x_first = x4.copy()
@@ -312,14 +339,16 @@ class EKFSlam:
 
     @property
     def cov(self) -> np.ndarray:
-        """Copy of the state covariance ``(3 + 2K, 3 + 2K)`` (3-D: ``(4 + 3K, 4 + 3K)``)."""
-        return np.array(self._P, order="C")
+        """Copy of the state covariance ``(3 + 2K, 3 + 2K)`` (3-D: ``(4 + 3K, 4 + 3K)``).
+
+        Exactly symmetric: the filter stores the lower triangle (module docstring).
+        """
+        return np.ascontiguousarray(_sym(self._P))
 
     def pose_cov(self) -> np.ndarray:
         """Covariance of the robot pose, exactly symmetric: (3, 3), in 3-D mode (4, 4)."""
         d = self._dp
-        Prr = self._P[:d, :d]
-        return 0.5 * (Prr + Prr.T)
+        return _sym(self._P[:d, :d])
 
     def landmark_map(self) -> tuple[np.ndarray, np.ndarray]:
         """Landmark positions ``(K, 2)`` (3-D: ``(K, 3)``) and ids ``(K,)`` (-1: not known)."""
@@ -375,12 +404,10 @@ class EKFSlam:
         if self.fej:
             self._first_estimates_motion(F, new, yaw=2)
         P = self._P
-        Prr = F @ P[:3, :3] @ F.T + G @ self.noise.odom_cov(u) @ G.T
+        Prr = F @ _sym(P[:3, :3]) @ F.T + G @ self.noise.odom_cov(u) @ G.T
         P[:3, :3] = 0.5 * (Prr + Prr.T)
         if self._x.size > 3:
-            Prl = F @ P[:3, 3:]
-            P[:3, 3:] = Prl
-            P[3:, :3] = Prl.T
+            P[3:, :3] = P[3:, :3] @ F.T  # P_lr <- P_lr F^T (the lower triangle's P_rl^T)
         self._x[:3] = new
 
     def _predict3(self, u: np.ndarray, roll_pitch: np.ndarray) -> None:
@@ -388,13 +415,11 @@ class EKFSlam:
         if self.fej:
             self._first_estimates_motion(F, new, yaw=3)
         P = self._P
-        Prr = F @ P[:4, :4] @ F.T + G @ self.noise.odom_cov(u) @ G.T
+        Prr = F @ _sym(P[:4, :4]) @ F.T + G @ self.noise.odom_cov(u) @ G.T
         Prr[2, 2] += height_process_var(u, self.noise, self.z_std_per_m)
         P[:4, :4] = 0.5 * (Prr + Prr.T)
         if self._x.size > 4:
-            Prl = F @ P[:4, 4:]
-            P[:4, 4:] = Prl
-            P[4:, :4] = Prl.T
+            P[4:, :4] = P[4:, :4] @ F.T
         self._x[:4] = new
 
     def _first_estimates_motion(self, F: np.ndarray, new: np.ndarray, yaw: int) -> None:
@@ -436,7 +461,7 @@ class EKFSlam:
                 _, Hx, Hl = observation_model(f[:3], f[a : a + 2])
             R, yaw = self._R, 2
         H = np.hstack([Hx, Hl])  # (2, 5) / (3, 7): the only non-zero columns of the full H
-        M = P[:, idx] @ H.T  # (n, 2) = P H^T
+        M = _columns(P, idx) @ H.T  # (n, 2) = P H^T
         S = H @ M[idx] + R
         S = 0.5 * (S + S.T)
         nu = np.asarray(z, dtype=float) - zhat
@@ -444,15 +469,13 @@ class EKFSlam:
         K = np.linalg.solve(S, M.T).T  # (n, 2) = M S^-1
         x += K @ nu
         x[yaw] = wrap_angle(x[yaw])
-        W = K @ np.linalg.cholesky(S)
-        # Joseph form with the sparse H: P - K M^T - M K^T + K S K^T, as P += A B^T in place
-        A = np.column_stack([-K, -M, W])
-        B = np.column_stack([M, K, W])
+        # W W^T = K S K^T = M S^-1 M^T: P - W W^T on the lower triangle, in place
+        W = np.asfortranarray(K @ np.linalg.cholesky(S))
         if x.size >= _SINGLE_THREAD_FROM:
             with _blas_limit():
-                self._P = blas.dgemm(1.0, A, B, beta=1.0, c=P, trans_b=1, overwrite_c=1)
+                self._P = blas.dsyrk(-1.0, W, beta=1.0, c=P, lower=1, overwrite_c=1)
         else:
-            self._P = blas.dgemm(1.0, A, B, beta=1.0, c=P, trans_b=1, overwrite_c=1)
+            self._P = blas.dsyrk(-1.0, W, beta=1.0, c=P, lower=1, overwrite_c=1)
         return float(nu @ np.linalg.solve(S, nu))
 
     def add_landmarks(self, z, ids) -> None:
@@ -476,10 +499,9 @@ class EKFSlam:
         Gx = Gx.reshape(dl * k, dp)
         Pn = np.zeros((n + dl * k, n + dl * k), order="F")
         Pn[:n, :n] = P
-        cross = Gx @ P[:dp, :]  # (dl k, n): every new landmark depends on the same pose
-        Pn[n:, :n] = cross
-        Pn[:n, n:] = cross.T
-        Pll = Gx @ P[:dp, :dp] @ Gx.T
+        # (dl k, n): every new landmark depends on the same pose (the lower triangle only)
+        Pn[n:, :n] = Gx @ _columns(P, np.arange(dp)).T
+        Pll = Gx @ _sym(P[:dp, :dp]) @ Gx.T
         for b in range(k):
             s = slice(dl * b, dl * b + dl)
             Pll[s, s] += Gz[b] @ R @ Gz[b].T

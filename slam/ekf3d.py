@@ -87,10 +87,15 @@ def step_elevations(step: LogStep, who: str) -> np.ndarray:
 
 
 def _landmark_blocks(P, k: int) -> np.ndarray:
-    """The landmarks' own (K, 3, 3) covariance blocks of a 3-D state covariance."""
+    """The landmarks' own (K, 3, 3) covariance blocks of a 3-D state covariance.
+
+    Only the lower triangle of ``P`` is read.
+    """
     a = 4 + 3 * np.arange(k)
     r = np.arange(3)
-    return P[a[:, None, None] + r[None, :, None], a[:, None, None] + r[None, None, :]]
+    rows = np.maximum(r[:, None], r[None, :])
+    cols = np.minimum(r[:, None], r[None, :])
+    return P[a[:, None, None] + rows[None], a[:, None, None] + cols[None]]
 
 
 def innovations3(mean, cov, z, R):
@@ -100,7 +105,8 @@ def innovations3(mean, cov, z, R):
     ----------
     mean : (4 + 3K,) array_like
     cov : (4 + 3K, 4 + 3K) array_like
-        Only the pose block, the pose-landmark blocks and the landmarks' own blocks are read.
+        Symmetric; only its lower triangle is read, and of it only the pose block, the
+        pose-landmark blocks and the landmarks' own blocks.
     z : (m, 3) array_like
         ``range, bearing, elevation``.
     R : (3, 3) array_like
@@ -118,11 +124,12 @@ def innovations3(mean, cov, z, R):
     z = np.asarray(z, dtype=float).reshape(-1, 3)
     k = (x.size - 4) // 3
     zhat, Hx, Hl = observation_model3(x[:4], x[4:].reshape(k, 3))
-    Prl = P[:4, 4:].reshape(4, k, 3).transpose(1, 0, 2)  # (K, 4, 3)
+    Prl = P[4:, :4].T.reshape(4, k, 3).transpose(1, 0, 2)  # (K, 4, 3)
     HlT = np.swapaxes(Hl, -1, -2)
     cross = Hx @ Prl @ HlT
+    Prr = np.tril(P[:4, :4]) + np.tril(P[:4, :4], -1).T
     S = (
-        Hx @ P[:4, :4] @ np.swapaxes(Hx, -1, -2)
+        Hx @ Prr @ np.swapaxes(Hx, -1, -2)
         + cross
         + np.swapaxes(cross, -1, -2)
         + Hl @ _landmark_blocks(P, k) @ HlT

@@ -106,6 +106,52 @@ def test_covariance_stays_symmetric_positive_definite(synthetic_log):
     assert np.linalg.eigvalsh(P).min() > 0
 
 
+class _UpperPoisoned(EKFSlam):
+    """An EKF whose covariance's strict upper triangle is NaN at the start of every step."""
+
+    def step(self, step):
+        P = self._P
+        P[np.triu_indices(P.shape[0], 1)] = np.nan
+        return super().step(step)
+
+
+@pytest.mark.parametrize("three_d", [False, True])
+@pytest.mark.parametrize("association", ["known", "nn", "jcbb"])
+def test_only_the_lower_triangle_of_the_covariance_is_read(three_d, association):
+    """The filter stores P's lower triangle: NaN above the diagonal changes nothing.
+
+    Covers prediction, updates, new landmarks and the gating of unknown association.
+    """
+    from slam.scenarios3d import terrain_loop_log
+
+    log = (
+        terrain_loop_log(3, n_steps=120)
+        if three_d
+        else make_synthetic_log(seed=1, n_steps=120, n_anchors=0)
+    )
+    runs = []
+    for cls in (EKFSlam, _UpperPoisoned):
+        ekf = cls(noise=log.noise, association=association)
+        traj, covs = run_localizer(log, ekf)
+        runs.append((traj.xyz, traj.quat_xyzw, covs, ekf.cov, ekf.landmark_map()[0]))
+    assert runs[0][3].shape[0] > 3 + 2 * 5  # landmarks were mapped
+    for plain, poisoned in zip(*runs):
+        np.testing.assert_array_equal(poisoned, plain)
+
+
+def test_covariance_stays_positive_definite_over_a_long_3d_run():
+    """1500 steps of 3-D updates on the lower triangle: P stays positive definite."""
+    from slam.scenarios3d import terrain_loop_log
+
+    log = terrain_loop_log(4, n_steps=1500)
+    ekf = EKFSlam(noise=log.noise)
+    run_localizer(log, ekf)
+    P = ekf.cov
+    np.testing.assert_array_equal(P, P.T)
+    eig = np.linalg.eigvalsh(P)
+    assert eig.min() > 1e-9 * eig.max()
+
+
 def test_check_localizer_known_and_unknown(short_log):
     assert check_localizer("ekf-slam", short_log)["ate_m"] < 0.05
     unknown = make_synthetic_log(seed=1, n_steps=120, known_association=False)
