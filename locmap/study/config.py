@@ -138,8 +138,13 @@ DEMO_LOCALIZERS: tuple[LocalizerSpec, ...] = (
     LocalizerSpec(
         "perturbed(0.10)", "perturbed-truth", {"drift_xy_per_m": 0.10, "drift_yaw_per_m": 0.01}
     ),
-    LocalizerSpec("ekf-slam", "ekf-slam"),
-    LocalizerSpec("isam2", "isam2"),
+    # z_std_per_m 0.32, not the filters' 0.02: the demo's exploration is kinematic, its base
+    # height the mean of the wheel contacts, which over uneven ground departs from the
+    # odometry-along-attitude height model by centimetres within a metre (docs/experiments.md,
+    # "Height made observable"); chosen on seeds 1-2 of lunar-demo-v2's exploration (validation),
+    # as the value where the filters' z sd meets their z error (EKF 0.029 m sd, 0.030 m RMSE)
+    LocalizerSpec("ekf-slam", "ekf-slam", {"z_std_per_m": 0.32}),
+    LocalizerSpec("isam2", "isam2", {"z_std_per_m": 0.32}),
     LocalizerSpec("rssi-epfpg", "rssi-epfpg"),
 )
 
