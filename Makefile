@@ -19,11 +19,15 @@ $(STAMP): pyproject.toml
 demo: $(STAMP)
 	$(VENV)/bin/locmap demo
 
+# the suite in TEST_WORKERS processes (pytest-xdist), a test file to a process: one process
+# kept one of the two cores busy (18.6 min in CI on 2 cores, 10 min with two); the slowest
+# tests are listed at the end, to see what to trim
+TEST_WORKERS ?= 2
 test: $(STAMP)
-	$(PY) -m pytest -q
+	$(PY) -m pytest -q -n $(TEST_WORKERS) --dist loadfile --durations=15
 
 test-fast: $(STAMP)
-	$(PY) -m pytest -q -m "not slow"
+	$(PY) -m pytest -q -n $(TEST_WORKERS) --dist loadfile -m "not slow"
 
 coverage: $(STAMP)
 	$(PY) -m pytest -q --cov=locmap --cov-report=term-missing tests/locmap

@@ -132,10 +132,17 @@ def test_a_benchmark_without_options_runs_from_the_command_line(capsys):
     assert row["bench"] == "metrics" and row["poses"] == 2000 and row["ate_se3_ms"] > 0
 
 
+#: benchmarks `bench all` skips in its test: each takes 8-30 s quick, and
+#: test_every_benchmark_runs_quick runs every one of them already (the whole `bench all
+#: --quick` took 80-160 s of the suite)
+ALL_SKIPS = ("collect", "localize", "mapping", "models", "rssi", "slam", "strips")
+
+
 @pytest.mark.slow
 def test_bench_all_quick_prints_only_json_lines(bench_cwd):
+    skip = [a for name in ALL_SKIPS for a in ("--skip", name)]
     proc = subprocess.run(
-        [sys.executable, "-m", "locmap", "bench", "all", "--quick"],
+        [sys.executable, "-m", "locmap", "bench", "all", "--quick", *skip],
         capture_output=True,
         text=True,
         timeout=900,
@@ -145,8 +152,12 @@ def test_bench_all_quick_prints_only_json_lines(bench_cwd):
     assert lines
     rows = [json.loads(line) for line in lines]  # every line parses
     assert all(isinstance(r, dict) and r.get("bench") for r in rows)
-    for name in BENCHMARKS.names():
+    ran = [name for name in BENCHMARKS.names() if name not in ALL_SKIPS]
+    assert ran  # the rest of the registry runs, in one process
+    for name in ran:
         assert f"# {name}" in proc.stderr
+    for name in ALL_SKIPS:
+        assert f"# {name}" not in proc.stderr
 
 
 # -- the slam benchmark ------------------------------------------------------------------
