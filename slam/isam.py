@@ -150,9 +150,12 @@ class ISAM2Slam(Pose3Steps):
         Jacobian's; QR works on the Jacobian itself. A 3-D graph mixes stiff odometry steps
         (0.1 mm floors on a standing rover) with a 0.1 rad tilt freedom per step and hundreds
         of blind steps, and Cholesky can fail there ("Indeterminate linear system": the 208k-step
-        mars-v2 coverage log of seed 0 does, at its last, standing step), where QR does not;
-        QR costs about 15 % more per step. None: QR in 3-D mode, Cholesky in planar mode
-        (whose numbers stay those of the Pose2 smoother bit for bit).
+        mars-v2 coverage log of seed 0 does, at its last, standing step), where QR does not.
+        QR costs about 15 % more per median step and 1.75x as much over the demo's 14k-step
+        coverage log (the re-eliminations of landmarks seen from many lanes, where QR stacks
+        every factor's rows). None (default): Cholesky, and in 3-D mode a failed Cholesky
+        update rebuilds the smoother once with QR and goes on with it
+        (:attr:`qr_fallback_step`); an explicit value never falls back.
     """
 
     name = "isam2"
@@ -246,6 +249,9 @@ class ISAM2Slam(Pose3Steps):
 
         self._g = gtsam
         self._isam = self._new_isam("planar")
+        #: 3-D mode, ``factorization=None``: the step whose Cholesky update failed and from
+        #: which the smoother went on with QR (None: it did not)
+        self.qr_fallback_step: int | None = None
         self._initial = initial
         self._k = -1
         self._pose = initial.se2
@@ -263,13 +269,13 @@ class ISAM2Slam(Pose3Steps):
         self._mode: str | None = None  # "planar" or "3d", set by the first step
         self._cov4 = None
 
-    def _new_isam(self, mode: str):
-        """An empty ``gtsam.ISAM2`` with this smoother's settings for ``mode``."""
+    def _new_isam(self, mode: str, factorization: str | None = None):
+        """An empty ``gtsam.ISAM2`` with this smoother's settings (or ``factorization``)."""
         gtsam = self._g
         params = gtsam.ISAM2Params()
         params.setRelinearizeThreshold(self.relinearize_threshold)
         params.relinearizeSkip = self.relinearize_skip
-        f = self.factorization or ("qr" if mode == "3d" else "cholesky")
+        f = factorization or self.factorization or "cholesky"
         params.setFactorization(f.upper())
         return gtsam.ISAM2(params)
 

@@ -309,6 +309,41 @@ class Pose3Steps:
         self._cov6 = None  # its tangent marginal
         # steps without observations wait for the next observing step (fold_blind_steps)
         self._pending_graph, self._pending_values = g.NonlinearFactorGraph(), g.Values()
+        # every factor handed to iSAM2, for the QR rebuild of a failed Cholesky update
+        self._graph3 = g.NonlinearFactorGraph()
+
+    def _update3(self, graph, values) -> None:
+        """``self._isam.update(graph, values)``; a failed automatic Cholesky goes on with QR.
+
+        With ``factorization=None`` the 3-D mode eliminates with Cholesky (1.75x faster than
+        QR on the demo's 14k-step coverage log, the same trajectory to 1e-10 m). Where that
+        fails ("Indeterminate linear system": near-singular normal equations, as at the
+        standing end of the mars-v2 coverage log) the smoother is rebuilt once with QR from
+        every factor so far, linearised at iSAM2's last linearisation point, and goes on with
+        QR (:attr:`qr_fallback_step` records the step). An explicit ``factorization``
+        never falls back.
+        """
+        self._graph3.push_back(graph)
+        try:
+            self._isam.update(graph, values)
+        except RuntimeError as exc:
+            automatic = self.factorization is None and self.qr_fallback_step is None
+            if not automatic or "Indeterminate linear system" not in str(exc):
+                raise
+            self._rebuild_with_qr(values)
+
+    def _rebuild_with_qr(self, values) -> None:
+        g = self._g
+        init = g.Values(self._isam.getLinearizationPoint())
+        for key in values.keys():  # variables the failed update had not added yet
+            if not init.exists(key):
+                if chr(g.Symbol(key).chr()) == "x":
+                    init.insert(key, values.atPose3(key))
+                else:
+                    init.insert(key, values.atPoint3(key))
+        self._isam = self._new_isam("3d", factorization="qr")
+        self._isam.update(self._graph3, init)
+        self.qr_fallback_step = self._k
 
     def _step3(self, step: LogStep) -> PoseEstimate:
         g = self._g
@@ -385,7 +420,7 @@ class Pose3Steps:
             self._pending_values.insert(values)
             graph, values = self._pending_graph, self._pending_values
             self._pending_graph, self._pending_values = g.NonlinearFactorGraph(), g.Values()
-        self._isam.update(graph, values)
+        self._update3(graph, values)
         if self.root_marginal is not False:
             delta, cov6 = root_marginal(self._isam, X(k))
             est = pose.retract(delta)
@@ -419,7 +454,7 @@ class Pose3Steps:
     def _flush(self) -> None:
         """Hand iSAM2 the steps that are waiting (``finalize``, unknown association)."""
         if self._pending_values.size():
-            self._isam.update(self._pending_graph, self._pending_values)
+            self._update3(self._pending_graph, self._pending_values)
             g = self._g
             self._pending_graph, self._pending_values = g.NonlinearFactorGraph(), g.Values()
 

@@ -430,11 +430,25 @@ def test_qr_elimination_survives_the_mars_tail_where_cholesky_fails():
     log = read_sensorlog(_MARS_TAIL)
     with pytest.raises(RuntimeError, match="Indeterminate linear system"):
         run_localizer(log, make_localizer("isam2", log=log, factorization="cholesky"), seed=0)
-    loc = make_localizer("isam2", log=log)  # the default in 3-D mode: QR
-    traj, _ = run_localizer(log, loc, seed=0)
-    assert loc._isam.params().getFactorization() == "QR"
+    qr = make_localizer("isam2", log=log, factorization="qr")
+    traj_qr, _ = run_localizer(log, qr, seed=0)
+    assert qr.qr_fallback_step is None
     # 1404 steps, 815 of them blind at the end: the smoothed path stays near the truth
-    assert ate(traj, log.truth_trajectory()).translation.rmse < 0.5
+    assert ate(traj_qr, log.truth_trajectory()).translation.rmse < 0.5
+    # the default: Cholesky, which fails at the last (flushed) update and goes on with QR
+    loc = make_localizer("isam2", log=log)
+    traj, _ = run_localizer(log, loc, seed=0)
+    assert loc.qr_fallback_step == log.n_steps - 1
+    assert loc._isam.params().getFactorization() == "QR"
+    np.testing.assert_allclose(traj.xyz, traj_qr.xyz, atol=1e-6)
+
+
+def test_default_3d_elimination_is_cholesky_where_it_holds():
+    log = terrain_loop_log(0, n_steps=120)
+    loc = make_localizer("isam2", log=log)
+    run_localizer(log, loc, seed=0)
+    assert loc.qr_fallback_step is None
+    assert loc._isam.params().getFactorization() == "CHOLESKY"
 
 
 @pytest.mark.parametrize("factorization", ["lu", 3, ""])
