@@ -34,7 +34,8 @@ known inputs of the height's motion, whose process variance per step is
 range-bearing-elevation update touches seven columns, the same symmetric product with
 rank 3: O(K^2). Unknown association gates on the 3-D innovation (:mod:`slam.ekf3d`). The
 planar mode (no elevations: format-1 logs, the PythonRobotics-like scenarios) computes
-exactly what it did before the 3-D mode existed.
+what it did before the 3-D mode existed (to rounding since the triangle update: 3e-14 m on a
+14k-step log).
 """
 
 from __future__ import annotations
