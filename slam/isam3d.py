@@ -327,10 +327,14 @@ class Pose3Steps:
         try:
             self._isam.update(graph, values)
         except RuntimeError as exc:
-            automatic = self.factorization is None and self.qr_fallback_step is None
-            if not automatic or "Indeterminate linear system" not in str(exc):
+            if not self._may_fall_back(exc):
                 raise
             self._rebuild_with_qr(values)
+
+    def _may_fall_back(self, exc: RuntimeError) -> bool:
+        """Whether ``exc`` is a failed automatic Cholesky that QR may redo (once)."""
+        automatic = self.factorization is None and self.qr_fallback_step is None
+        return automatic and "Indeterminate linear system" in str(exc)
 
     def _rebuild_with_qr(self, values) -> None:
         g = self._g
@@ -421,13 +425,21 @@ class Pose3Steps:
             graph, values = self._pending_graph, self._pending_values
             self._pending_graph, self._pending_values = g.NonlinearFactorGraph(), g.Values()
         self._update3(graph, values)
+        try:
+            est, cov6 = self._newest_marginal(k, pose)
+        except RuntimeError as exc:  # marginals eliminate too (with the same factorization)
+            if not self._may_fall_back(exc):
+                raise
+            self._rebuild_with_qr(g.Values())
+            est, cov6 = self._newest_marginal(k, pose)
+        return self._estimate(k, step, rp, est, cov6)
+
+    def _newest_marginal(self, k: int, pose):
+        X = self._g.symbol_shorthand.X
         if self.root_marginal is not False:
             delta, cov6 = root_marginal(self._isam, X(k))
-            est = pose.retract(delta)
-        else:
-            est = self._isam.calculateEstimatePose3(X(k))
-            cov6 = self._isam.marginalCovariance(X(k))
-        return self._estimate(k, step, rp, est, cov6)
+            return pose.retract(delta), cov6
+        return self._isam.calculateEstimatePose3(X(k)), self._isam.marginalCovariance(X(k))
 
     def _blind_update(self, pose, b_up):
         """EKF step of a pose without observations: ``(estimate, tangent covariance)``.

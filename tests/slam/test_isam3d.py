@@ -443,6 +443,33 @@ def test_qr_elimination_survives_the_mars_tail_where_cholesky_fails():
     np.testing.assert_allclose(traj.xyz, traj_qr.xyz, atol=1e-6)
 
 
+def test_a_failed_cholesky_marginal_also_goes_on_with_qr(monkeypatch):
+    """Marginals eliminate too: one that fails at step 60 rebuilds the smoother with QR."""
+    import slam.isam3d
+
+    log = terrain_loop_log(0, n_steps=120)
+    ref, _ = run_localizer(log, make_localizer("isam2", log=log, factorization="qr"), seed=0)
+    real = slam.isam3d.root_marginal
+    calls = []
+
+    def failing_once(isam, key):
+        calls.append(key)
+        if len(calls) == 60:
+            raise RuntimeError("\nIndeterminate linear system detected while working near ...")
+        return real(isam, key)
+
+    monkeypatch.setattr(slam.isam3d, "root_marginal", failing_once)
+    loc = make_localizer("isam2", log=log)
+    traj, _ = run_localizer(log, loc, seed=0)
+    assert loc.qr_fallback_step is not None and loc.qr_fallback_step > 0
+    assert loc._isam.params().getFactorization() == "QR"
+    np.testing.assert_allclose(traj.xyz, ref.xyz, atol=1e-6)
+    # an explicit factorization does not fall back
+    calls.clear()
+    with pytest.raises(RuntimeError, match="Indeterminate"):
+        run_localizer(log, make_localizer("isam2", log=log, factorization="cholesky"), seed=0)
+
+
 def test_default_3d_elimination_is_cholesky_where_it_holds():
     log = terrain_loop_log(0, n_steps=120)
     loc = make_localizer("isam2", log=log)
