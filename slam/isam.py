@@ -154,7 +154,7 @@ class ISAM2Slam(Pose3Steps):
         QR costs about 15 % more per median step and 1.75x as much over the demo's 14k-step
         coverage log (the re-eliminations of landmarks seen from many lanes, where QR stacks
         every factor's rows). None (default): Cholesky, and in 3-D mode a failed Cholesky
-        update rebuilds the smoother once with QR and goes on with it
+        update or marginal rebuilds the smoother once with QR and goes on with it
         (:attr:`qr_fallback_step`); an explicit value never falls back.
     """
 
