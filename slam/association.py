@@ -47,6 +47,7 @@ __all__ = [
     "jcbb",
     "mahalanobis_sq",
     "nearest_neighbor",
+    "symmetric_from_lower",
     "unmatched_decision",
 ]
 
@@ -296,6 +297,11 @@ def jcbb(
 # Gaussian states (EKF-SLAM, iSAM2's marginals): state [x, y, yaw, l1x, l1y, ...]
 
 
+def symmetric_from_lower(B) -> np.ndarray:
+    """The symmetric matrix whose lower triangle (diagonal included) the square ``B`` holds."""
+    return np.tril(B) + np.tril(B, -1).T
+
+
 def gaussian_innovations(mean, cov, z, R):
     """Innovations and their covariances for every observation-landmark pair of a Gaussian state.
 
@@ -335,7 +341,7 @@ def gaussian_innovations(mean, cov, z, R):
     Pll[:, 1, 0] = P[a + 1, a]
     Pll[:, 1, 1] = P[a + 1, a + 1]
     cross = Hx @ Prl @ np.swapaxes(Hl, -1, -2)
-    Prr = np.tril(P[:3, :3]) + np.tril(P[:3, :3], -1).T
+    Prr = symmetric_from_lower(P[:3, :3])
     S = (
         Hx @ Prr @ np.swapaxes(Hx, -1, -2)
         + cross
@@ -385,8 +391,7 @@ def gaussian_joint_nis(mean, cov, R, nu, *, model=None, pose_dim: int = 3, lm_di
             H[d * r : d * r + d, :p] = Hx[r]
             H[d * r : d * r + d, where[j] : where[j] + d] = Hl[r]
             v[d * r : d * r + d] = nu[i, j]
-        B = P[np.ix_(cols, cols)]  # cols ascend: B's lower triangle is P's
-        B = np.tril(B) + np.tril(B, -1).T
+        B = symmetric_from_lower(P[np.ix_(cols, cols)])  # cols ascend: its lower triangle is P's
         S = H @ B @ H.T + np.kron(np.eye(n), R)
         return float(v @ np.linalg.solve(S, v))
 

@@ -9,10 +9,11 @@ The state is ``[x, y, yaw, l1x, l1y, ..., lKx, lKy]`` with covariance ``P`` ((3 
   ``W = K C`` (``S = C C^T``, Cholesky; ``K = M S^-1``) is one in-place BLAS rank-2
   symmetric product (``dsyrk``) over the lower triangle: O(K^2).
 * **Storage**: ``P`` is kept as its lower triangle (diagonal included); the entries above
-  the diagonal are stale and never read (:func:`_columns` and :func:`_sym` rebuild what a
-  computation needs; :attr:`EKFSlam.cov` returns the full matrix). The update writes half
-  the matrix, which at K = 500 (an 18 MB covariance) is half the memory traffic of the step
-  that dominates the filter. With the optimal gain the Joseph form
+  the diagonal are stale and never read (:func:`_columns` and
+  :func:`slam.association.symmetric_from_lower` rebuild what a computation needs;
+  :attr:`EKFSlam.cov` returns the full matrix). The update writes half the matrix,
+  which at K = 500 (an 18 MB covariance) is half the memory traffic of the step that
+  dominates the filter. With the optimal gain the Joseph form
   ``(I - K H) P (I - K H)^T + K R K^T = P - K M^T - M K^T + K S K^T`` is algebraically
   ``P - M S^-1 M^T = P - W W^T``. The expanded Joseph form (what this filter used before)
   had no positive-definiteness guarantee either: that needs the factored product, O(n^3).
@@ -60,6 +61,7 @@ from slam.association import (
     gaussian_joint_nis,
     jcbb,
     nearest_neighbor,
+    symmetric_from_lower,
 )
 from slam.ekf3d import (
     distinct_new3,
@@ -105,11 +107,6 @@ def _blas_limit():
 
         _blas_controller = ThreadpoolController().select(user_api="blas")
     return _blas_controller.limit(limits=1)
-
-
-def _sym(B: np.ndarray) -> np.ndarray:
-    """The symmetric matrix whose lower triangle ``B`` (square) holds."""
-    return np.tril(B) + np.tril(B, -1).T
 
 
 def _columns(P: np.ndarray, idx: np.ndarray) -> np.ndarray:
@@ -263,7 +260,7 @@ class EKFSlam:
         idx = np.array([0, 1, 3])
         x4 = np.array([x[0], x[1], self._z0[0], x[2]])
         P4 = np.zeros((4, 4), order="F")
-        P4[np.ix_(idx, idx)] = _sym(P)
+        P4[np.ix_(idx, idx)] = symmetric_from_lower(P)
         P4[2, 2] = self._z0[1]
         self._x, self._P = x4, P4
         self._x_first = x4.copy()
@@ -344,12 +341,12 @@ class EKFSlam:
 
         Exactly symmetric: the filter stores the lower triangle (module docstring).
         """
-        return np.ascontiguousarray(_sym(self._P))
+        return np.ascontiguousarray(symmetric_from_lower(self._P))
 
     def pose_cov(self) -> np.ndarray:
         """Covariance of the robot pose, exactly symmetric: (3, 3), in 3-D mode (4, 4)."""
         d = self._dp
-        return _sym(self._P[:d, :d])
+        return symmetric_from_lower(self._P[:d, :d])
 
     def landmark_map(self) -> tuple[np.ndarray, np.ndarray]:
         """Landmark positions ``(K, 2)`` (3-D: ``(K, 3)``) and ids ``(K,)`` (-1: not known)."""
@@ -405,7 +402,7 @@ class EKFSlam:
         if self.fej:
             self._first_estimates_motion(F, new, yaw=2)
         P = self._P
-        Prr = F @ _sym(P[:3, :3]) @ F.T + G @ self.noise.odom_cov(u) @ G.T
+        Prr = F @ symmetric_from_lower(P[:3, :3]) @ F.T + G @ self.noise.odom_cov(u) @ G.T
         P[:3, :3] = 0.5 * (Prr + Prr.T)
         if self._x.size > 3:
             P[3:, :3] = P[3:, :3] @ F.T  # P_lr <- P_lr F^T (the lower triangle's P_rl^T)
@@ -416,7 +413,7 @@ class EKFSlam:
         if self.fej:
             self._first_estimates_motion(F, new, yaw=3)
         P = self._P
-        Prr = F @ _sym(P[:4, :4]) @ F.T + G @ self.noise.odom_cov(u) @ G.T
+        Prr = F @ symmetric_from_lower(P[:4, :4]) @ F.T + G @ self.noise.odom_cov(u) @ G.T
         Prr[2, 2] += height_process_var(u, self.noise, self.z_std_per_m)
         P[:4, :4] = 0.5 * (Prr + Prr.T)
         if self._x.size > 4:
@@ -502,7 +499,7 @@ class EKFSlam:
         Pn[:n, :n] = P
         # (dl k, n): every new landmark depends on the same pose (the lower triangle only)
         Pn[n:, :n] = Gx @ _columns(P, np.arange(dp)).T
-        Pll = Gx @ _sym(P[:dp, :dp]) @ Gx.T
+        Pll = Gx @ symmetric_from_lower(P[:dp, :dp]) @ Gx.T
         for b in range(k):
             s = slice(dl * b, dl * b + dl)
             Pll[s, s] += Gz[b] @ R @ Gz[b].T

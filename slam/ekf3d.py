@@ -25,7 +25,7 @@ from locmap.errors import InputError
 from locmap.geometry import wrap_angle
 from locmap.localization import LogStep
 from locmap.sensorlog import SensorNoise
-from slam.association import gaussian_joint_nis
+from slam.association import gaussian_joint_nis, symmetric_from_lower
 from slam.models3d import inverse_observation3, observation_model3
 
 __all__ = [
@@ -127,7 +127,7 @@ def innovations3(mean, cov, z, R):
     Prl = P[4:, :4].T.reshape(4, k, 3).transpose(1, 0, 2)  # (K, 4, 3)
     HlT = np.swapaxes(Hl, -1, -2)
     cross = Hx @ Prl @ HlT
-    Prr = np.tril(P[:4, :4]) + np.tril(P[:4, :4], -1).T
+    Prr = symmetric_from_lower(P[:4, :4])
     S = (
         Hx @ Prr @ np.swapaxes(Hx, -1, -2)
         + cross

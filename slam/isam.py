@@ -151,7 +151,7 @@ class ISAM2Slam(Pose3Steps):
         (0.1 mm floors on a standing rover) with a 0.1 rad tilt freedom per step and hundreds
         of blind steps, and Cholesky can fail there ("Indeterminate linear system": the 208k-step
         mars-v2 coverage log of seed 0 does, at its last, standing step), where QR does not.
-        QR costs about 15 % more per median step and 1.75x as much over the demo's 14k-step
+        QR costs about 15 % more per median step and 1.6-1.75x as much over the demo's 14k-step
         coverage log (the re-eliminations of landmarks seen from many lanes, where QR stacks
         every factor's rows). None (default): Cholesky, and in 3-D mode a failed Cholesky
         update or marginal rebuilds the smoother once with QR and goes on with it
@@ -248,7 +248,7 @@ class ISAM2Slam(Pose3Steps):
         import gtsam
 
         self._g = gtsam
-        self._isam = self._new_isam("planar")
+        self._isam = self._new_isam()
         #: 3-D mode, ``factorization=None``: the step whose Cholesky update failed and from
         #: which the smoother went on with QR (None: it did not)
         self.qr_fallback_step: int | None = None
@@ -269,7 +269,7 @@ class ISAM2Slam(Pose3Steps):
         self._mode: str | None = None  # "planar" or "3d", set by the first step
         self._cov4 = None
 
-    def _new_isam(self, mode: str, factorization: str | None = None):
+    def _new_isam(self, factorization: str | None = None):
         """An empty ``gtsam.ISAM2`` with this smoother's settings (or ``factorization``)."""
         gtsam = self._g
         params = gtsam.ISAM2Params()
@@ -290,7 +290,6 @@ class ISAM2Slam(Pose3Steps):
         if self._mode is None:
             self._mode = "3d" if elev else "planar"
             if elev:
-                self._isam = self._new_isam("3d")  # nothing is in it yet
                 self._enter_3d()
         if self._mode == "3d":
             return self._step3(step)

@@ -315,7 +315,7 @@ class Pose3Steps:
     def _update3(self, graph, values) -> None:
         """``self._isam.update(graph, values)``; a failed automatic Cholesky goes on with QR.
 
-        With ``factorization=None`` the 3-D mode eliminates with Cholesky (1.75x faster than
+        With ``factorization=None`` the 3-D mode eliminates with Cholesky (1.6-1.75x faster than
         QR on the demo's 14k-step coverage log, the same trajectory to 1e-10 m). Where that
         fails ("Indeterminate linear system": near-singular normal equations, as at the
         standing end of the mars-v2 coverage log) the smoother is rebuilt once with QR from
@@ -345,7 +345,7 @@ class Pose3Steps:
                     init.insert(key, values.atPose3(key))
                 else:
                     init.insert(key, values.atPoint3(key))
-        self._isam = self._new_isam("3d", factorization="qr")
+        self._isam = self._new_isam(factorization="qr")
         self._isam.update(self._graph3, init)
         self.qr_fallback_step = self._k
 
