@@ -94,7 +94,9 @@ def _rot_z(yaw) -> np.ndarray:
     return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
 
 
-def odometry_between3(u, rp_prev, rp_cur, noise: SensorNoise, z_std_per_m: float):
+def odometry_between3(
+    u, rp_prev, rp_cur, noise: SensorNoise, z_std_per_m: float, *, R_prev=None, R_cur=None
+):
     """The relative pose ``T_{k-1}^-1 T_k`` an odometry step measures, and its covariance.
 
     Parameters
@@ -106,6 +108,8 @@ def odometry_between3(u, rp_prev, rp_cur, noise: SensorNoise, z_std_per_m: float
     noise : SensorNoise
     z_std_per_m : float
         Height process noise per metre driven.
+    R_prev, R_cur : (3, 3) ndarray, optional
+        ``rot_roll_pitch`` of ``rp_prev`` and ``rp_cur``, when the caller has them already.
 
     Returns
     -------
@@ -117,29 +121,33 @@ def odometry_between3(u, rp_prev, rp_cur, noise: SensorNoise, z_std_per_m: float
         Covariance of GTSAM's between error, tangent ``(omega, v)`` at the measurement.
     """
     u = np.asarray(u, dtype=float)
-    rp_prev = np.asarray(rp_prev, dtype=float)
-    rp_cur = np.asarray(rp_cur, dtype=float)
-    roll, pitch = 0.5 * (rp_prev + rp_cur)
-    kx, ky = -np.sin(pitch), np.cos(pitch) * np.sin(roll)
-    Rp, Rc, Rz = rot_roll_pitch(*rp_prev), rot_roll_pitch(*rp_cur), _rot_z(u[2])
+    dx, dy, dyaw = u.tolist()
+    (roll0, pitch0), (roll1, pitch1) = np.asarray(rp_prev, float), np.asarray(rp_cur, float)
+    # Python floats (the same IEEE operations as numpy's scalars; sin and cos as in
+    # rot_roll_pitch): this runs once per iSAM2 step
+    roll, pitch = 0.5 * (float(roll0) + float(roll1)), 0.5 * (float(pitch0) + float(pitch1))
+    kx, ky = -math.sin(pitch), math.cos(pitch) * math.sin(roll)
+    Rp = rot_roll_pitch(roll0, pitch0) if R_prev is None else R_prev
+    Rc = rot_roll_pitch(roll1, pitch1) if R_cur is None else R_cur
+    Rz = _rot_z(dyaw)
     R = Rp.T @ Rz @ Rc
-    t = Rp.T @ np.array([u[0], u[1], kx * u[0] + ky * u[1]])
+    t = Rp.T @ np.array([dx, dy, kx * dx + ky * dy])
     # the error xi of T_true = T_meas Exp(xi), linear in the noises
     # n = (tilt_x, tilt_y, dyaw, dx, dy, dz_process)
     A = np.zeros((6, 6))
     A[0, 0] = A[1, 1] = 1.0  # tilt about the body x and y axes of k
     A[:3, 2] = Rc[2]  # Rc^T e_z: the yaw increment turns about the world's vertical
     A[3:, 3:] = Rc.T @ Rz.T @ np.array([[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [kx, ky, 1.0]])
-    s_x, s_y, s_yaw = np.maximum(noise.odom_std(u), _FLOOR)
+    s_x, s_y, s_yaw = (max(s, _FLOOR) for s in noise.odom_std(u).tolist())
     # the IMU's part of the height noise (slam.ekf3d.height_process_var) is left out: here
     # the tilt of X(k-1) is a variable, and its uncertainty already moves R_{k-1} t
-    var_z = (z_std_per_m * float(np.hypot(u[0], u[1]))) ** 2 + _FLOOR**2
+    var_z = (z_std_per_m * float(np.hypot(dx, dy))) ** 2 + _FLOOR**2
     Sn = np.diag([TILT_STD_RAD**2, TILT_STD_RAD**2, s_yaw**2, s_x**2, s_y**2, var_z])
     cov = A @ Sn @ A.T
     return R, t, 0.5 * (cov + cov.T)
 
 
-def landmark_measurement3(meas, roll_pitch, noise: SensorNoise):
+def landmark_measurement3(meas, roll_pitch, noise: SensorNoise, *, R_rp=None, cov_rbe=None):
     """Levelled-frame observations as base-frame points, with their bearing-range covariance.
 
     Parameters
@@ -149,6 +157,10 @@ def landmark_measurement3(meas, roll_pitch, noise: SensorNoise):
     roll_pitch : (2,) array_like
         The IMU's roll and pitch at the step.
     noise : SensorNoise
+    R_rp : (3, 3) ndarray, optional
+        ``rot_roll_pitch(*roll_pitch)``, when the caller has it already.
+    cov_rbe : (3, 3) ndarray, optional
+        ``measurement_cov3(noise)``, when the caller has it already.
 
     Returns
     -------
@@ -158,23 +170,26 @@ def landmark_measurement3(meas, roll_pitch, noise: SensorNoise):
         ``gtsam.Unit3(p_base)`` (:func:`unit3_basis`, the same formula as GTSAM's).
     """
     meas = np.asarray(meas, dtype=float).reshape(-1, 3)
+    k = meas.shape[0]
     r, b, e = meas.T
     cb, sb, te = np.cos(b), np.sin(b), np.tan(e)
-    p_level = np.column_stack([r * cb, r * sb, r * te])
-    Rt = rot_roll_pitch(*np.asarray(roll_pitch, dtype=float)).T
-    p_base = p_level @ Rt.T
-    k = meas.shape[0]
+    r_cb, r_sb = r * cb, r * sb
     J = np.zeros((k, 3, 3))  # d p_level / d (r, b, e)
-    J[:, 0, 0], J[:, 0, 1] = cb, -r * sb
-    J[:, 1, 0], J[:, 1, 1] = sb, r * cb
+    J[:, 0, 0], J[:, 0, 1] = cb, -r_sb
+    J[:, 1, 0], J[:, 1, 1] = sb, r_cb
     J[:, 2, 0], J[:, 2, 2] = te, r / np.cos(e) ** 2
-    n = np.linalg.norm(p_base, axis=1)
+    if R_rp is None:
+        R_rp = rot_roll_pitch(*np.asarray(roll_pitch, dtype=float))
+    p_base = np.column_stack([r_cb, r_sb, r * te]) @ R_rp  # rows R_rp^T p_level
+    n = np.sqrt(np.add.reduce(p_base * p_base, axis=1))  # np.linalg.norm's own sum
     D = np.empty((k, 3, 3))  # rows: the Unit3 basis of p_base (b1, b2), then its direction u
     D[:, 2] = p_base / n[:, None]
     _unit3_basis_rows(D[:, 2], D[:, 0], D[:, 1])
-    H = (D / n[:, None, None]) @ Rt @ J  # d (Unit3 local, range) / d (r, b, e)
+    H = (D / n[:, None, None]) @ R_rp.T @ J  # d (Unit3 local, range) / d (r, b, e)
     H[:, 2] *= n[:, None]  # the range row is u^T, not u^T / n
-    cov = H @ measurement_cov3(noise) @ np.swapaxes(H, 1, 2)
+    if cov_rbe is None:
+        cov_rbe = measurement_cov3(noise)
+    cov = H @ cov_rbe @ np.swapaxes(H, 1, 2)
     return p_base, 0.5 * (cov + np.swapaxes(cov, 1, 2))
 
 
@@ -190,24 +205,33 @@ def unit3_basis(u) -> np.ndarray:
     return B
 
 
-#: ``u @ _CROSS_AXIS[a]`` is the cross product ``u x e_a`` (Levi-Civita: entry
-#: ``[a, j, k]`` is ``eps[k, j, a]``).
-_CROSS_AXIS = np.zeros((3, 3, 3))
-for _i, _j, _k in ((0, 1, 2), (1, 2, 0), (2, 0, 1)):
-    _CROSS_AXIS[_k, _j, _i], _CROSS_AXIS[_j, _k, _i] = 1.0, -1.0
-_NEXT, _PREV = [1, 2, 0], [2, 0, 1]
-
-
 def _unit3_basis_rows(u, b1, b2) -> None:
     """Write :func:`unit3_basis`'s two basis vectors of ``u (K, 3)`` into ``b1``, ``b2``.
 
-    About 15 numpy calls for any K (the per-step cost of iSAM2's 3-D mode is mostly such
-    calls on a few observations); the same numbers as the textbook cross products, since
-    ``u x e_a`` adds only exact zeros to its one term per component.
+    Row by row in Python floats: iSAM2's 3-D mode calls it on the few observations of a
+    step, where this is 5x faster than the vectorised form (~15 numpy calls, about 45 us
+    for any K) and gives the same bits: ``u x e_a`` is ``+-`` two components of ``u`` and
+    an exact zero, so the norm is that of the two (IEEE addition commutes) and every other
+    operation is one correctly rounded ``*``, ``-``, ``/`` or ``sqrt`` as numpy's.
     """
-    b1[...] = np.einsum("nj,njk->nk", u, _CROSS_AXIS[np.argmin(np.abs(u), axis=1)])
-    b1 /= np.sqrt(np.einsum("ij,ij->i", b1, b1))[:, None]
-    b2[...] = u[:, _NEXT] * b1[:, _PREV] - u[:, _PREV] * b1[:, _NEXT]
+    if len(u) == 0:
+        return
+    rows1, rows2 = [], []
+    for x, y, z in u.tolist():
+        ax, ay, az = abs(x), abs(y), abs(z)
+        if ax <= ay and ax <= az:  # u x e_x = (0, z, -y)
+            n = math.sqrt(z * z + y * y)
+            p, q, r = 0.0, z / n, -y / n
+        elif ay <= az:  # u x e_y = (-z, 0, x)
+            n = math.sqrt(x * x + z * z)
+            p, q, r = -z / n, 0.0, x / n
+        else:  # u x e_z = (y, -x, 0)
+            n = math.sqrt(y * y + x * x)
+            p, q, r = y / n, -x / n, 0.0
+        rows1.append((p, q, r))
+        rows2.append((y * r - z * q, z * p - x * r, x * q - y * p))  # u x b1
+    b1[...] = rows1
+    b2[...] = rows2
 
 
 def xyz_yaw_jacobian(R) -> np.ndarray:
@@ -306,6 +330,8 @@ class Pose3Steps:
         self._pose3 = None  # gtsam.Pose3 estimate of X(k)
         self._cov4 = None  # its x, y, z, yaw marginal covariance
         self._rp_prev = None
+        self._R_rp_prev = None  # rot_roll_pitch(*self._rp_prev)
+        self._cov_rbe = measurement_cov3(self.noise)
         self._cov6 = None  # its tangent marginal
         # steps without observations wait for the next observing step (fold_blind_steps)
         self._pending_graph, self._pending_values = g.NonlinearFactorGraph(), g.Values()
@@ -373,7 +399,15 @@ class Pose3Steps:
             graph.add(g.PriorFactorPose3(X(0), pose, g.noiseModel.Gaussian.Covariance(cov6)))
         else:
             u = np.asarray(step.odom, dtype=float)
-            Rm, tm, cov6 = odometry_between3(u, self._rp_prev, rp, self.noise, self.z_std_per_m)
+            Rm, tm, cov6 = odometry_between3(
+                u,
+                self._rp_prev,
+                rp,
+                self.noise,
+                self.z_std_per_m,
+                R_prev=self._R_rp_prev,
+                R_cur=R_rp,
+            )
             meas = g.Pose3(g.Rot3(Rm), tm)
             self._odom = (meas, cov6)
             graph.add(
@@ -388,7 +422,7 @@ class Pose3Steps:
             est, cov6 = self._blind_update(pose, b_up)
             self._pending_graph.push_back(graph)
             self._pending_values.insert(X(k), est)
-            return self._estimate(k, step, rp, est, cov6)
+            return self._estimate(k, step, rp, R_rp, est, cov6)
         values.insert(X(k), pose)
         if z.shape[0]:
             unknown = self.association in ("nn", "jcbb") or (
@@ -397,26 +431,24 @@ class Pose3Steps:
             if unknown:
                 self._flush()  # the joint marginal of the association needs X(k-1)
             assign = self._assign3(z, ids, pose, k, step)
-            p_base, covs = landmark_measurement3(z, rp, self.noise)
+            p_base, covs = landmark_measurement3(
+                z, rp, self.noise, R_rp=R_rp, cov_rbe=self._cov_rbe
+            )
             ranges = np.linalg.norm(p_base, axis=1).tolist()
-            for i in range(z.shape[0]):
-                j = int(assign[i])
+            x_k, covariance = X(k), g.noiseModel.Gaussian.Covariance
+            for i, j in enumerate(assign.tolist()):
                 if j == NEW:
                     j = len(self._ids)
                     self._ids.append(-1)
                     self._lm.append(np.full(3, np.nan))
                 elif j < 0:
                     continue
-                if np.isnan(self._lm[j][0]):  # first sighting: initial value from this step
+                if math.isnan(self._lm[j][0]):  # first sighting: initial value from this step
                     self._lm[j] = np.asarray(pose.transformFrom(p_base[i]), dtype=float)
                     values.insert(L(j), self._lm[j])
                 graph.add(
                     g.BearingRangeFactor3D(
-                        X(k),
-                        L(j),
-                        g.Unit3(p_base[i]),
-                        ranges[i],
-                        g.noiseModel.Gaussian.Covariance(covs[i]),
+                        x_k, L(j), g.Unit3(p_base[i]), ranges[i], covariance(covs[i])
                     )
                 )
         if self._pending_values.size():
@@ -432,7 +464,7 @@ class Pose3Steps:
                 raise
             self._rebuild_with_qr(g.Values())
             est, cov6 = self._newest_marginal(k, pose)
-        return self._estimate(k, step, rp, est, cov6)
+        return self._estimate(k, step, rp, R_rp, est, cov6)
 
     def _newest_marginal(self, k: int, pose):
         X = self._g.symbol_shorthand.X
@@ -470,13 +502,13 @@ class Pose3Steps:
             g = self._g
             self._pending_graph, self._pending_values = g.NonlinearFactorGraph(), g.Values()
 
-    def _estimate(self, k: int, step: LogStep, rp, est, cov6) -> PoseEstimate:
+    def _estimate(self, k: int, step: LogStep, rp, R_rp, est, cov6) -> PoseEstimate:
         self._final = None
         T = est.matrix()
         R = T[:3, :3]
         P4 = xyz_yaw_cov(R, cov6)
         self._pose3, self._cov6, self._cov4 = est, cov6, P4
-        self._rp_prev = rp
+        self._rp_prev, self._R_rp_prev = rp, R_rp
         self._k = k
         self._t.append(float(step.t))
         self._causal.append(T)
