@@ -126,9 +126,34 @@ class StageCache:
         return json.loads((Path(folder) / STAGE_RECORD).read_text())
 
     def clean_partial(self) -> int:
-        """Remove temporary folders left by interrupted runs; returns how many."""
+        """Remove temporary folders left by interrupted runs; returns how many.
+
+        A folder whose process (the pid in its name) still runs on this machine is another
+        study's stage in progress on the same cache, and is kept.
+        """
         n = 0
         for tmp in self.root.glob("*/.*.tmp-*"):
+            if _process_alive(tmp.name.rsplit("-", 1)[-1]):
+                continue
             shutil.rmtree(tmp, ignore_errors=True)
             n += 1
         return n
+
+
+def _process_alive(pid_text: str) -> bool:
+    """Whether ``pid_text`` names a running process of this machine (not this one's own)."""
+    try:
+        pid = int(pid_text)
+    except ValueError:
+        return False
+    if pid <= 0 or pid == os.getpid():
+        return False
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:  # it exists, under another user
+        return True
+    except OSError:
+        return False
+    return True

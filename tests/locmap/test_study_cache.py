@@ -1,4 +1,7 @@
 import json
+import os
+import subprocess
+import sys
 
 import pytest
 
@@ -49,6 +52,20 @@ def test_crash_mid_stage_leaves_nothing_trusted(tmp_path):
 def test_clean_partial(tmp_path):
     cache = StageCache(tmp_path)
     (tmp_path / "s").mkdir()
-    (tmp_path / "s" / ".abc.tmp-123").mkdir()
-    assert cache.clean_partial() == 1
-    assert not (tmp_path / "s" / ".abc.tmp-123").exists()
+    done = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"],
+                          capture_output=True, text=True, check=True)  # fmt: skip
+    dead = tmp_path / "s" / f".abc.tmp-{int(done.stdout)}"  # a process that has ended
+    own = tmp_path / "s" / f".def.tmp-{os.getpid()}"  # this process: a crashed earlier run
+    dead.mkdir()
+    own.mkdir()
+    # another study's stage in progress on the same cache (a live process) is kept
+    with subprocess.Popen([sys.executable, "-c", "import time; time.sleep(60)"]) as other:
+        try:
+            live = tmp_path / "s" / f".ghi.tmp-{other.pid}"
+            live.mkdir()
+            assert cache.clean_partial() == 2
+            assert not dead.exists() and not own.exists() and live.is_dir()
+        finally:
+            other.kill()
+    other.wait()
+    assert cache.clean_partial() == 1 and not live.exists()
