@@ -34,7 +34,7 @@ from slam.isam3d import (
     xyz_yaw_cov,
     xyz_yaw_jacobian,
 )
-from slam.models3d import motion_model3, observation_model3
+from slam.models3d import measurement_cov3, motion_model3, observation_model3
 from slam.scenarios3d import terrain_loop_log
 
 X, L = gtsam.symbol_shorthand.X, gtsam.symbol_shorthand.L
@@ -116,6 +116,31 @@ def test_landmark_factor_noise_is_the_sensors_through_gtsams_error():
     Sm = np.diag([0.05**2, 0.01**2, 0.03**2])
     _, cov = landmark_measurement3(z0[None], rp, noise)
     np.testing.assert_allclose(cov[0], J @ Sm @ J.T, rtol=1e-6, atol=1e-12)
+
+
+def test_precomputed_rotations_and_noise_give_the_same_bits():
+    """iSAM2's step hands the helpers the rotations and the covariance it has already made."""
+    noise = replace(SensorNoise(), landmark_elevation_rad=0.02)
+    rng = np.random.default_rng(5)
+    rp0, rp1 = rng.normal(scale=0.1, size=2), rng.normal(scale=0.1, size=2)
+    u = np.array([0.3, 0.04, 0.12])
+    plain = odometry_between3(u, rp0, rp1, noise, 0.05)
+    given = odometry_between3(
+        u, rp0, rp1, noise, 0.05, R_prev=rot_roll_pitch(*rp0), R_cur=rot_roll_pitch(*rp1)
+    )
+    for a, b in zip(plain, given, strict=True):
+        np.testing.assert_array_equal(a, b)
+    meas = np.column_stack(
+        [rng.uniform(0.5, 20.0, 9), rng.uniform(-3.0, 3.0, 9), rng.uniform(-0.5, 0.5, 9)]
+    )
+    plain = landmark_measurement3(meas, rp1, noise)
+    given = landmark_measurement3(
+        meas, rp1, noise, R_rp=rot_roll_pitch(*rp1), cov_rbe=measurement_cov3(noise)
+    )
+    for a, b in zip(plain, given, strict=True):
+        np.testing.assert_array_equal(a, b)
+    empty = landmark_measurement3(np.zeros((0, 3)), rp1, noise)
+    assert empty[0].shape == (0, 3) and empty[1].shape == (0, 3, 3)
 
 
 def test_unit3_basis_is_gtsams():
