@@ -29,7 +29,7 @@ from mapping.cloud import check_intrinsics, check_transform
 from mapping.fill import fill_height_map
 from mapping.grid import R200_DEPTH_SIGMA, check_bounds, grid_shape
 from mapping.poses import auto_bounds, frame_poses, lift_trajectory
-from mapping.terrain import TerrainHeight, apply_height_corrections
+from mapping.terrain import TerrainHeight, apply_height_corrections, frame_jumps
 
 __all__ = [
     "MAX_MAP_CELLS",
@@ -185,6 +185,15 @@ class MapConfig:
     terrain_fit : {"plane", "offset"}
         "plane": the offset at the base of a plane fitted to the height differences (z,
         roll and pitch, the tilt regularised to the IMU's noise); "offset": their median.
+    terrain_z_std_per_m : float or None
+        The lifted height's error per metre driven between frames, against which each
+        registration is weighed (:class:`~mapping.terrain.TerrainHeight`'s weighted
+        registration, a Kalman update of each frame's height increment): the default
+        0.002 applies about a tenth of a typical frame's offset, so the height follows the
+        lift over a few metres and the registrations over tens of metres. Chosen on
+        validation runs (lunar-demo-v2 seed 3, lunar-v2 seed 1; docs/experiments.md,
+        "Weighted registration"). None: every registration in full (the behaviour
+        before, which on sparse coverage let the RSSI maps' heights wander).
     """
 
     resolution: float = 0.05
@@ -221,6 +230,7 @@ class MapConfig:
     terrain_min_points: int = 100
     terrain_pixel_stride: int = 4
     terrain_fit: Literal["plane", "offset"] = "plane"
+    terrain_z_std_per_m: float | None = 0.002
 
     def __post_init__(self) -> None:
         # every field is checked here, with its name, so that no bad value reaches numpy or
@@ -272,6 +282,8 @@ class MapConfig:
             _integer("fill_max_iterations", self.fill_max_iterations, low=0)
         _number("max_dt", self.max_dt, low=0.0)
         _number("terrain_radius_m", self.terrain_radius_m, low=0.0, open_low=True)
+        if self.terrain_z_std_per_m is not None:
+            _number("terrain_z_std_per_m", self.terrain_z_std_per_m, low=0.0)
         for name, choices in _CHOICES.items():
             if getattr(self, name) not in choices:
                 allowed = ", ".join(repr(c) for c in choices)
@@ -395,10 +407,16 @@ def build_map(
             max_depth=config.max_depth,
             fit=config.terrain_fit,
             tilt_std_rad=math.sqrt(2.0) * max(log.noise.imu_rp_rad, 1e-4),
+            z_std_per_m=config.terrain_z_std_per_m,
         )
+    distance_m = jump_m = None
+    if terrain is not None and config.terrain_z_std_per_m is not None:
+        distance_m, jump_m = frame_jumps(log, trajectory, pose_idx[frames])
     t_terrain = 0.0
     disable = None if progress is None else not progress
-    for f in tqdm(frames, desc=f"map ({config.backend})", disable=disable, leave=False):
+    for n_f, f in enumerate(
+        tqdm(frames, desc=f"map ({config.backend})", disable=disable, leave=False)
+    ):
         T_base = T_wb[f]
         cov = None if cov6 is None else cov6[pose_idx[f]]
         if terrain is not None:
@@ -410,6 +428,8 @@ def build_map(
                 fr.T_base_cam,
                 t=float(traj.t[pose_idx[f]]),
                 prior_var_m2=None if cov is None else float(cov[2, 2]),
+                distance_m=None if distance_m is None else float(distance_m[n_f]),
+                jump_m=0.0 if jump_m is None else float(jump_m[n_f]),
             )
             if cov is not None:
                 cov = cov.copy()
@@ -437,6 +457,20 @@ def build_map(
             "terrain_height": terrain is not None,
             "terrain_frames_registered": 0 if terrain is None else terrain.frames_registered,
             "terrain_final_correction_m": 0.0 if terrain is None else terrain.correction_m,
+            # the mean share of a registered frame's offset applied (1: all in full)
+            "terrain_mean_weight": (
+                None
+                if terrain is None or not terrain.frames_registered
+                else float(
+                    np.mean(
+                        [
+                            w
+                            for w, n in zip(terrain.frame_weight, terrain.frame_points_used)
+                            if n > 0
+                        ]
+                    )
+                )
+            ),
             "terrain_s": t_terrain,
             "bounds": tuple(float(b) for b in bounds),
             "shape": raw.shape,

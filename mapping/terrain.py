@@ -26,6 +26,20 @@ The correction carries forward from frame to frame, so the prior only supplies t
 *increments* between frames that cannot be registered, and overlapping passes agree. The
 height variance grows by the registration's variance (from the spread of the differences)
 at each registered frame and by the prior's increment otherwise.
+
+**Weighted registration** (``z_std_per_m``): a frame placed at a position that jumped
+against the frame before it (a position fix that moves by metres between frames, as RSSI
+fingerprinting's do) meets the reference on ground that is not the same, and takes the
+slope between the two for a height change. So a registration is weighed against the
+prior's height increment since the frame before, as a 1-D Kalman update of that increment:
+the prior's variance ``q = (z_std_per_m * d)^2`` for ``d`` metres driven, the
+registration's ``R = var_offset + |grad h|^2 * jump^2`` with ``grad h`` the slope of the
+frame's ground near the base (a plane fitted to its points) and ``jump`` the frame's
+horizontal displacement against the odometry's since the frame before
+(:func:`frame_jumps`), and the correction moves by ``q / (q + R)`` of the offset. Dead
+reckoning (which *is* the odometry) has no jump and keeps nearly the full registration; a
+jumping fix on a slope keeps the prior's increment. ``z_std_per_m=None``: every
+registration in full (the behaviour before the option).
 :func:`apply_height_corrections` writes the corrections (interpolated between frames) back
 into the trajectory.
 
@@ -52,7 +66,7 @@ from locmap.trajectory import Trajectory
 from mapping.cloud import frame_points
 from mapping.grid import check_bounds, grid_shape
 
-__all__ = ["TerrainHeight", "apply_height_corrections"]
+__all__ = ["TerrainHeight", "apply_height_corrections", "frame_jumps"]
 
 #: Median absolute deviation to the standard deviation of a normal distribution.
 _MAD_TO_STD = 1.4826
@@ -84,6 +98,10 @@ class TerrainHeight:
         Prior standard deviation of the tilt between a frame and the reference (the IMU's
         roll and pitch noise of both): the plane fit's regularisation, and the lever-arm
         term of the variance.
+    z_std_per_m : float or None
+        The prior height's error per metre driven between frames: each registration is
+        weighed against it (see the module's docstring; needs ``distance_m`` in
+        :meth:`register`). None: every registration in full.
 
     Attributes
     ----------
@@ -95,6 +113,9 @@ class TerrainHeight:
         Each frame's correction and its height variance (NaN without a prior variance).
     frame_points_used : list of int
         Points each frame was registered with (0: not registered).
+    frame_weight : list of float
+        The share of each frame's offset that was applied (1 without ``z_std_per_m``; 0: not
+        registered).
     """
 
     def __init__(
@@ -109,6 +130,7 @@ class TerrainHeight:
         max_depth: float = math.inf,
         fit: str = "offset",
         tilt_std_rad: float = 0.003,
+        z_std_per_m: float | None = None,
     ) -> None:
         self.bounds = check_bounds(bounds)
         self.resolution = float(resolution)
@@ -128,6 +150,9 @@ class TerrainHeight:
             raise InputError(f"fit: expected 'offset' or 'plane', got {fit!r}")
         self.fit = fit
         self.tilt_std_rad = float(tilt_std_rad)
+        if z_std_per_m is not None and not (math.isfinite(z_std_per_m) and z_std_per_m >= 0):
+            raise InputError(f"z_std_per_m: must be finite and >= 0 or None, got {z_std_per_m!r}")
+        self.z_std_per_m = None if z_std_per_m is None else float(z_std_per_m)
         # flat per-cell sums: the mean height of the registered samples is the reference
         self._sum_z = np.zeros(self.rows * self.cols)
         self._count = np.zeros(self.rows * self.cols, np.int32)
@@ -138,6 +163,7 @@ class TerrainHeight:
         self.frame_correction_m: list[float] = []
         self.frame_var_m2: list[float] = []
         self.frame_points_used: list[int] = []
+        self.frame_weight: list[float] = []
 
     def _cells(self, x: np.ndarray, y: np.ndarray, z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Flat cell index ``(M,)`` of the points inside the grid, and which ones ``(N,)``."""
@@ -174,17 +200,21 @@ class TerrainHeight:
         pts = np.asarray(points, dtype=np.float64)
         x, y, z = pts[:, 0], pts[:, 1], pts[:, 2]
         idx, inside = self._cells(x, y, z)
-        return self._offset(x[inside], y[inside], z[inside], idx, base_xy)
+        return self._offset(x[inside], y[inside], z[inside], idx, base_xy)[:3]
 
-    def _offset(self, x, y, z, idx, base_xy) -> tuple[float, float, int]:
-        """:meth:`offset` of the points inside the grid, ``idx`` their cells."""
+    def _offset(self, x, y, z, idx, base_xy) -> tuple[float, float, int, float]:
+        """:meth:`offset` of points inside the grid (``idx``: their cells), and a slope.
+
+        The fourth value is the squared slope ``|grad h|^2`` of the compared points (NaN
+        when not registered or without ``z_std_per_m``).
+        """
         bx, by = (float(v) for v in np.asarray(base_xy, dtype=np.float64)[:2])
         dx, dy = x - bx, y - by
         use = dx * dx + dy * dy <= self.radius_m**2
         use[use] = self._count[idx[use]] > 0
         n = int(np.count_nonzero(use))
         if n < self.min_points:
-            return math.nan, math.nan, n
+            return math.nan, math.nan, n, math.nan
         use = np.flatnonzero(use)
         cell = idx[use]
         dx, dy = dx[use], dy[use]
@@ -199,7 +229,8 @@ class TerrainHeight:
         # the reference's own roll and pitch errors (the IMU's, at its frames) tilt it
         # about bases a lever arm away: what the spread of this frame's points cannot show
         lever2 = float(np.mean(dx * dx + dy * dy))
-        return off, var + self.tilt_std_rad**2 * lever2, n
+        slope2 = _slope2(dx, dy, z[use]) if self.z_std_per_m is not None else math.nan
+        return off, var + self.tilt_std_rad**2 * lever2, n, slope2
 
     def _plane_offset(self, dx, dy, diff, med, mad, n_cells) -> tuple[float, float]:
         """Offset at the base of a plane fitted to the differences, tilt ridge-regularised.
@@ -251,6 +282,8 @@ class TerrainHeight:
         *,
         t: float,
         prior_var_m2: float | None = None,
+        distance_m: float | None = None,
+        jump_m: float = 0.0,
     ) -> tuple[np.ndarray, float]:
         """Register one frame (in time order) and add it to the reference.
 
@@ -266,6 +299,13 @@ class TerrainHeight:
         prior_var_m2 : float, optional
             The prior's height variance at this frame (its increment since the previous
             frame is what an unregistered frame adds).
+        distance_m : float, optional
+            Metres driven since the previous frame: with ``z_std_per_m``, the prior
+            increment's variance ``(z_std_per_m * distance_m)^2`` that the registration is
+            weighed against (None: the registration in full).
+        jump_m : float
+            The frame's horizontal displacement against the odometry's since the previous
+            frame (:func:`frame_jumps`): the slope times it is the registration's error.
 
         Returns
         -------
@@ -287,19 +327,30 @@ class TerrainHeight:
         P = fp.points  # (N, 3) with contiguous columns
         idx, inside = self._cells(P[:, 0], P[:, 1], P[:, 2])
         z = P[inside, 2]
-        off, var_off, n = math.nan, math.nan, 0
+        off, var_off, n, slope2 = math.nan, math.nan, 0, math.nan
         if len(idx):
-            off, var_off, n = self._offset(P[inside, 0], P[inside, 1], z, idx, T[:2, 3])
+            off, var_off, n, slope2 = self._offset(P[inside, 0], P[inside, 1], z, idx, T[:2, 3])
         registered = math.isfinite(off)
+        weight, var_reg = 0.0, var_off
         if registered:
-            self.correction_m -= off
-            T[2, 3] -= off
-            z = z - off
+            weight = 1.0
+            if self.z_std_per_m is not None and distance_m is not None:
+                # a Kalman update of the height increment since the previous frame: the
+                # prior's (odometry along the IMU attitude) against the registration's,
+                # whose error on a slope grows with the frame's jump against the odometry
+                q = (self.z_std_per_m * float(distance_m)) ** 2
+                r = var_off + slope2 * float(jump_m) ** 2
+                weight = q / (q + r) if q + r > 0 else 1.0
+                var_reg = q * r / (q + r) if q + r > 0 else 0.0
+            shift = weight * off
+            self.correction_m -= shift
+            T[2, 3] -= shift
+            z = z - shift
         if prior_var_m2 is None:
             var = math.nan
         else:
             if registered:
-                self._var += var_off
+                self._var += var_reg
             elif self._prior_var_last is not None:
                 self._var += max(float(prior_var_m2) - self._prior_var_last, 0.0)
             else:  # the first frame: as sure as the prior
@@ -311,12 +362,81 @@ class TerrainHeight:
         self.frame_correction_m.append(self.correction_m)
         self.frame_var_m2.append(var)
         self.frame_points_used.append(n if registered else 0)
+        self.frame_weight.append(weight)
         return T, var
 
     @property
     def frames_registered(self) -> int:
         """Frames whose height was registered (the others kept the prior's increment)."""
         return sum(1 for n in self.frame_points_used if n > 0)
+
+
+def _slope2(dx: np.ndarray, dy: np.ndarray, z: np.ndarray) -> float:
+    """``|grad h|^2`` of the least-squares plane ``z = a + gx dx + gy dy`` (0 if degenerate)."""
+    mx, my, mz = float(dx.mean()), float(dy.mean()), float(z.mean())
+    u, v, w = dx - mx, dy - my, z - mz
+    suu, svv, suv = float(u @ u), float(v @ v), float(u @ v)
+    det = suu * svv - suv * suv
+    if not det > 1e-12 * max(suu * svv, 1e-300):
+        return 0.0
+    suw, svw = float(u @ w), float(v @ w)
+    gx = (svv * suw - suv * svw) / det
+    gy = (suu * svw - suv * suw) / det
+    return gx * gx + gy * gy
+
+
+def frame_jumps(log, trajectory: Trajectory, pose_idx) -> tuple[np.ndarray, np.ndarray]:
+    """Metres driven and horizontal jump against the odometry, frame to frame.
+
+    Parameters
+    ----------
+    log : SensorLog
+        Its wheel odometry (``odom_delta``, SE(2) increments in the previous heading frame).
+    trajectory : Trajectory
+        The localizer's poses.
+    pose_idx : (F,) array_like of int
+        The trajectory pose of each frame, in the order the frames are registered.
+
+    Returns
+    -------
+    distance_m : (F,) float64
+        Odometry path length since the previous frame (0 for the first).
+    jump_m : (F,) float64
+        ``|dp_loc - dp_odom|``: the localizer's horizontal displacement since the previous
+        frame, in that frame's heading, minus the odometry's over the same steps (0 for the
+        first). Dead reckoning has none; a fix that jumps by metres has metres.
+    """
+    pose_idx = np.asarray(pose_idx, dtype=np.int64)
+    d = np.asarray(log.odom_delta, dtype=np.float64)
+    # dead reckoning from step 0 (only its differences are used): step 0 carries no motion
+    yaw = np.concatenate([[0.0], np.cumsum(d[1:, 2])])
+    c, s = np.cos(yaw[:-1]), np.sin(yaw[:-1])
+    step_xy = np.column_stack([c * d[1:, 0] - s * d[1:, 1], s * d[1:, 0] + c * d[1:, 1]])
+    xy = np.vstack([[0.0, 0.0], np.cumsum(step_xy, axis=0)])
+    path = np.concatenate([[0.0], np.cumsum(np.hypot(d[1:, 0], d[1:, 1]))])
+    # the log step of each trajectory pose: the nearest in time (as lift_trajectory's)
+    t = trajectory.t[pose_idx]
+    step = np.clip(np.searchsorted(log.t, t), 0, log.n_steps - 1)
+    prev = np.clip(step - 1, 0, log.n_steps - 1)
+    step = np.where(np.abs(log.t[prev] - t) < np.abs(log.t[step] - t), prev, step)
+    distance = np.zeros(len(pose_idx))
+    jump = np.zeros(len(pose_idx))
+    if len(pose_idx) < 2:
+        return distance, jump
+    a, b = step[:-1], step[1:]
+    distance[1:] = np.abs(path[b] - path[a])
+
+    def _local(p, heading, i, j):  # p[j] - p[i] in the heading frame of i
+        dp = p[j] - p[i]
+        ch, sh = np.cos(heading[i]), np.sin(heading[i])
+        return np.column_stack([ch * dp[:, 0] + sh * dp[:, 1], -sh * dp[:, 0] + ch * dp[:, 1]])
+
+    loc_xy, loc_yaw = trajectory.xyz[pose_idx, :2], trajectory.yaw[pose_idx]
+    i, j = np.arange(len(pose_idx) - 1), np.arange(1, len(pose_idx))
+    dp_loc = _local(loc_xy, loc_yaw, i, j)
+    dp_odom = _local(xy, yaw, a, b)
+    jump[1:] = np.hypot(*(dp_loc - dp_odom).T)
+    return distance, jump
 
 
 def apply_height_corrections(

@@ -114,6 +114,8 @@ BAD_FIELDS = [
     ("terrain_min_points", 0),
     ("terrain_pixel_stride", 0),
     ("terrain_fit", "spline"),
+    ("terrain_z_std_per_m", -0.1),
+    ("terrain_z_std_per_m", math.nan),
 ]
 
 

@@ -10,14 +10,20 @@ import pytest
 
 from locmap.config import from_dict, load_config
 from locmap.errors import ConfigError, InputError
-from locmap.geometry import quat_from_rpy, wrap_angle
+from locmap.geometry import quat_from_rpy, se3_from_xyz_rpy, wrap_angle
 from locmap.sensorlog import DepthFrames, SensorLog
 from locmap.trajectory import Trajectory
 from mapping.build import MapConfig, build_map
 from mapping.metrics import map_error
 from mapping.poses import lift_trajectory
-from mapping.synthetic import AnalyticTerrain, attach_frames, loop_terrain
-from mapping.terrain import TerrainHeight, apply_height_corrections
+from mapping.synthetic import (
+    AnalyticTerrain,
+    attach_frames,
+    loop_terrain,
+    render_depth,
+    to_depth_mm,
+)
+from mapping.terrain import TerrainHeight, apply_height_corrections, frame_jumps
 
 RADIUS_M = 5.0
 
@@ -102,12 +108,19 @@ def test_terrain_relative_height_removes_a_z_drift_from_a_two_pass_log(two_pass)
     e_raw = map_error(raw.height_map, true_map)
     assert e_raw.rmse > 0.05
 
-    for fit in ("plane", "offset"):
+    for fit, z_std in (("plane", None), ("offset", None), ("plane", 0.05)):
         reg = build_map(
-            log, drifted, dataclasses.replace(cfg, terrain_height="always", terrain_fit=fit)
+            log,
+            drifted,
+            dataclasses.replace(
+                cfg, terrain_height="always", terrain_fit=fit, terrain_z_std_per_m=z_std
+            ),
         )
         st = reg.stats
         assert st["terrain_height"] and st["terrain_frames_registered"] >= st["frames"] - 2
+        # no jump against the odometry (the xy are the truth's): the registrations count
+        # (nearly) in full when weighed against the prior too
+        assert st["terrain_mean_weight"] > (0.95 if z_std else 1.0 - 1e-12)
         # the corrected heights are in the trajectory: within millimetres of the truth
         z_err = reg.trajectory.xyz[:, 2] - truth.xyz[:, 2]
         assert np.sqrt(np.mean(z_err**2)) < 5e-3, fit
@@ -247,3 +260,96 @@ def test_terrain_options_load_from_toml_and_are_checked(tmp_path):
     ):
         with pytest.raises(ConfigError, match="terrain"):
             from_dict(MapConfig, bad)
+
+
+def test_frame_jumps_are_zero_for_odometry_and_see_a_jumped_fix(two_pass):
+    log = two_pass
+    planar = _planar(log)  # exact odometry: the truth is its dead reckoning
+    idx = log.frames.step  # the trajectory's poses are the log's steps
+    dist, jump = frame_jumps(log, planar, idx)
+    assert dist[0] == 0.0 and jump[0] == 0.0
+    # 1 m/s, a frame every 10 steps of 0.1 s: a metre between frames (chords of the circle)
+    np.testing.assert_allclose(dist[1:], 1.0, rtol=1e-4)
+    np.testing.assert_allclose(jump, 0.0, atol=1e-9)
+    # one fix 2 m off (across the heading): that frame jumps 2 m, and the next one back
+    se2 = planar.se2.copy()
+    k = 7
+    step = idx[k]
+    se2[step, 0] += 2.0 * -np.sin(se2[step, 2])
+    se2[step, 1] += 2.0 * np.cos(se2[step, 2])
+    jumped = Trajectory.from_se2(log.t, se2, z=0.0)
+    _, jump = frame_jumps(log, jumped, idx)
+    np.testing.assert_allclose(jump[[k, k + 1]], 2.0, rtol=0.05)
+    jump[[k, k + 1]] = 0.0
+    np.testing.assert_allclose(jump, 0.0, atol=1e-9)
+
+
+def test_weighted_registration_keeps_the_lift_where_jumping_fixes_meet_a_slope(two_pass):
+    """Fixes that jump by a metre (as RSSI's) against exact odometry: weighed, the height
+    stays near the (here exact) lift; in full, each registration adds slope x jump."""
+    log = two_pass
+    truth = log.truth_trajectory()
+    rng = np.random.default_rng(3)
+    se2 = truth.se2.copy()
+    se2[:, :2] += rng.normal(scale=1.0, size=(len(se2), 2))
+    jumpy = Trajectory.from_se2(
+        log.t, se2, z=0.0, roll_rad=log.imu_rpy[:, 0], pitch_rad=log.imu_rpy[:, 1]
+    )
+    cfg = MapConfig(resolution=0.1, fill=False, terrain_pixel_stride=1, terrain_z_std_per_m=None)
+    full = build_map(log, jumpy, cfg)
+    weighed = build_map(log, jumpy, dataclasses.replace(cfg, terrain_z_std_per_m=0.01))
+    default = build_map(log, jumpy, MapConfig(resolution=0.1, fill=False, terrain_pixel_stride=1))
+    lift_only = build_map(log, jumpy, dataclasses.replace(cfg, terrain_height="never"))
+
+    def z_rmse(res):
+        return float(np.sqrt(np.mean((res.trajectory.xyz[:, 2] - truth.xyz[:, 2]) ** 2)))
+
+    e_full, e_weighed, e_lift = z_rmse(full), z_rmse(weighed), z_rmse(lift_only)
+    assert full.stats["terrain_frames_registered"] > 0.5 * full.stats["frames"]
+    assert weighed.stats["terrain_frames_registered"] == full.stats["terrain_frames_registered"]
+    assert weighed.stats["terrain_mean_weight"] < 0.3 < full.stats["terrain_mean_weight"]
+    assert e_lift < 0.02 < e_full  # exact odometry: the lift is right, the chain wanders
+    assert e_weighed < 0.5 * e_full
+    assert z_rmse(default) < 0.5 * e_full  # the default weighs too (less than 0.01 does)
+    assert default.stats["terrain_mean_weight"] < weighed.stats["terrain_mean_weight"]
+    # the weighted registration is the default
+    assert MapConfig().terrain_z_std_per_m == 0.002
+
+
+def test_weight_follows_the_kalman_gain_of_the_increment(small_camera):
+    """One frame on a 20 % slope, 0.1 m too high against a reference: the share of the
+    offset applied is ``q / (q + R)``, ``q`` from the distance, ``R`` the registration's
+    variance plus slope^2 x jump^2; without a distance, the offset in full."""
+    K, T_bc, shape = small_camera
+    slope = 0.2
+    ground = AnalyticTerrain(base=lambda x, y: slope * np.asarray(x) + 0.0 * np.asarray(y))
+    T_wb = se3_from_xyz_rpy([0.0, 0.0, 0.0], 0.0, -math.atan(slope), 0.0)
+    depth = to_depth_mm(render_depth(ground, K, T_wb @ T_bc, shape))
+    ref_xy = np.stack(np.meshgrid(np.arange(-1, 6, 0.05), np.arange(-4, 4, 0.05)), -1)
+    ref_xy = ref_xy.reshape(-1, 2)
+    reference = np.column_stack([ref_xy, slope * ref_xy[:, 0]])
+    high = T_wb.copy()
+    high[2, 3] += 0.1
+    kw = dict(min_points=10, pixel_stride=1, fit="offset")
+    results = {}
+    for name, z_std, dist, jump in (
+        ("full", None, None, 0.0),
+        ("no-distance", 0.05, None, 1.0),
+        ("still", 0.05, 1.0, 0.0),
+        ("jumped", 0.05, 1.0, 1.0),
+    ):
+        th = TerrainHeight((-2.0, 8.0, -5.0, 5.0), 0.05, z_std_per_m=z_std, **kw)
+        th.add(reference)
+        T, _ = th.register(depth, K, high, T_bc, t=0.0, distance_m=dist, jump_m=jump)
+        results[name] = (T[2, 3], th.frame_weight[-1])
+    assert abs(results["full"][0]) < 5e-3 and results["full"][1] == 1.0
+    assert results["no-distance"] == results["full"]
+    # no jump: R is the registration's own variance v (spread and tilt lever arm) only
+    q = (0.05 * 1.0) ** 2
+    w_still = results["still"][1]
+    assert 0.95 < w_still < 1.0
+    v = q * (1.0 - w_still) / w_still
+    # a 1 m jump on a 20 % slope adds slope^2 x 1 m^2 = 0.04 m^2 to R: the gain ~ 0.06
+    w = results["jumped"][1]
+    assert abs(w - q / (q + v + slope**2 * 1.0**2)) < 1e-3
+    assert abs(results["jumped"][0] - (0.1 - w * 0.1)) < 5e-3
