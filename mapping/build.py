@@ -192,8 +192,9 @@ class MapConfig:
         0.002 applies about a tenth of a typical frame's offset, so the height follows the
         lift over a few metres and the registrations over tens of metres. Chosen on
         validation runs (lunar-demo-v2 seed 3, lunar-v2 seed 1; docs/experiments.md,
-        "Weighted registration"). None: every registration in full (the behaviour
-        before, which on sparse coverage let the RSSI maps' heights wander).
+        "Weighted registration"). ``inf`` (None is stored as ``inf``: TOML has no null):
+        every registration in full, the behaviour before, which on sparse coverage let the
+        RSSI maps' heights wander.
     """
 
     resolution: float = 0.05
@@ -282,8 +283,11 @@ class MapConfig:
             _integer("fill_max_iterations", self.fill_max_iterations, low=0)
         _number("max_dt", self.max_dt, low=0.0)
         _number("terrain_radius_m", self.terrain_radius_m, low=0.0, open_low=True)
-        if self.terrain_z_std_per_m is not None:
-            _number("terrain_z_std_per_m", self.terrain_z_std_per_m, low=0.0)
+        z_std = self.terrain_z_std_per_m
+        if z_std is None:  # stored as inf, which TOML can write (it has no null)
+            object.__setattr__(self, "terrain_z_std_per_m", math.inf)
+        elif not (isinstance(z_std, (int, float)) and z_std == math.inf):
+            _number("terrain_z_std_per_m", z_std, low=0.0)  # inf: the full registration
         for name, choices in _CHOICES.items():
             if getattr(self, name) not in choices:
                 allowed = ", ".join(repr(c) for c in choices)

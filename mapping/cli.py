@@ -244,6 +244,7 @@ def _cmd_map(args: argparse.Namespace) -> int:
         "lifted": st["lifted"],
         "terrain_height": st["terrain_height"],
         "terrain_frames_registered": st["terrain_frames_registered"],
+        "terrain_mean_weight": st["terrain_mean_weight"],
         # the height of the poses the frames were placed with, against the log's truth
         "z_rmse_m": _z_rmse(log, result.trajectory),
         "seconds": st["total_s"],
@@ -277,7 +278,10 @@ def _cmd_map(args: argparse.Namespace) -> int:
         print(f"  {st['frames_without_pose']} frames had no pose within {cfg.max_dt} s: skipped")
     how = "lifted" if st["lifted"] else "given"
     if st["terrain_height"]:
-        how += f", terrain-relative ({st['terrain_frames_registered']} frames registered)"
+        how += f", terrain-relative ({st['terrain_frames_registered']} frames registered"
+        if st["terrain_mean_weight"] is not None:
+            how += f", mean weight {st['terrain_mean_weight']:.2f}"
+        how += ")"
     print(f"  heights {how}: RMSE {summary['z_rmse_m']:.4f} m against the log's truth")
     if truth is not None:
         e = error

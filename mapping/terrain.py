@@ -27,19 +27,22 @@ The correction carries forward from frame to frame, so the prior only supplies t
 height variance grows by the registration's variance (from the spread of the differences)
 at each registered frame and by the prior's increment otherwise.
 
-**Weighted registration** (``z_std_per_m``): a frame placed at a position that jumped
-against the frame before it (a position fix that moves by metres between frames, as RSSI
-fingerprinting's do) meets the reference on ground that is not the same, and takes the
-slope between the two for a height change. So a registration is weighed against the
-prior's height increment since the frame before, as a 1-D Kalman update of that increment:
-the prior's variance ``q = (z_std_per_m * d)^2`` for ``d`` metres driven, the
-registration's ``R = var_offset + |grad h|^2 * jump^2`` with ``grad h`` the slope of the
-frame's ground near the base (a plane fitted to its points) and ``jump`` the frame's
-horizontal displacement against the odometry's since the frame before
-(:func:`frame_jumps`), and the correction moves by ``q / (q + R)`` of the offset. Dead
-reckoning (which *is* the odometry) has no jump and keeps nearly the full registration; a
-jumping fix on a slope keeps the prior's increment. ``z_std_per_m=None``: every
-registration in full (the behaviour before the option).
+**Weighted registration** (``z_std_per_m``): a frame whose position is off against the
+frames that mapped its reference (another pass, at another position error; or a fix that
+jumped since the frame before) meets ground that is not the same, and takes the slope
+between the two for a height change; in full, those errors add up frame after frame. So a
+registration is weighed against the prior's height increment since the frame before, as a
+1-D Kalman update of that increment: the prior's variance ``q = (z_std_per_m * d)^2`` for
+``d`` metres driven, the registration's ``R = var_offset + |grad h|^2 * jump^2`` with
+``grad h`` the slope of the frame's ground near the base (a plane fitted to its points) and
+``jump`` the frame's horizontal displacement against the odometry's since the frame before
+(:func:`frame_jumps`), and the correction moves by ``q / (q + R)`` of the offset. At
+:class:`~mapping.build.MapConfig`'s default (0.002) that is about a tenth of a frame's
+offset: the height follows the prior over a few metres and the registrations over tens (a
+complementary filter). RSSI fixes move by only centimetres between frames a metre apart,
+so their weights come from ``q`` against the registration's own variance, not from the
+jump. ``z_std_per_m=None`` (or ``inf``): every registration in full (the behaviour before
+the option).
 :func:`apply_height_corrections` writes the corrections (interpolated between frames) back
 into the trajectory.
 
@@ -101,7 +104,7 @@ class TerrainHeight:
     z_std_per_m : float or None
         The prior height's error per metre driven between frames: each registration is
         weighed against it (see the module's docstring; needs ``distance_m`` in
-        :meth:`register`). None: every registration in full.
+        :meth:`register`). None or ``inf``: every registration in full.
 
     Attributes
     ----------
@@ -150,9 +153,11 @@ class TerrainHeight:
             raise InputError(f"fit: expected 'offset' or 'plane', got {fit!r}")
         self.fit = fit
         self.tilt_std_rad = float(tilt_std_rad)
-        if z_std_per_m is not None and not (math.isfinite(z_std_per_m) and z_std_per_m >= 0):
-            raise InputError(f"z_std_per_m: must be finite and >= 0 or None, got {z_std_per_m!r}")
-        self.z_std_per_m = None if z_std_per_m is None else float(z_std_per_m)
+        if z_std_per_m is not None and not z_std_per_m >= 0:
+            raise InputError(f"z_std_per_m: must be >= 0 (inf) or None, got {z_std_per_m!r}")
+        # None and inf: every registration in full
+        full = z_std_per_m is None or z_std_per_m == math.inf
+        self.z_std_per_m = None if full else float(z_std_per_m)
         # flat per-cell sums: the mean height of the registered samples is the reference
         self._sum_z = np.zeros(self.rows * self.cols)
         self._count = np.zeros(self.rows * self.cols, np.int32)

@@ -249,6 +249,11 @@ def test_terrain_options_load_from_toml_and_are_checked(tmp_path):
     )
     cfg = load_config(path, MapConfig)
     assert (cfg.terrain_height, cfg.terrain_fit, cfg.terrain_radius_m) == ("always", "offset", 3.0)
+    assert cfg.terrain_z_std_per_m == 0.002  # the default
+    path.write_text(path.read_text() + "terrain_z_std_per_m = inf\n")
+    assert load_config(path, MapConfig).terrain_z_std_per_m == math.inf
+    assert from_dict(MapConfig, {"terrain_z_std_per_m": 0.01}).terrain_z_std_per_m == 0.01
+    assert MapConfig(terrain_z_std_per_m=None).terrain_z_std_per_m == math.inf  # writable
     assert (cfg.terrain_min_points, cfg.terrain_pixel_stride) == (50, 2)
     assert not any(k.startswith("terrain") for k in cfg.builder_options())
     for bad in (
@@ -257,6 +262,8 @@ def test_terrain_options_load_from_toml_and_are_checked(tmp_path):
         {"terrain_radius_m": "far"},
         {"terrain_radius_m": 0.0},
         {"terrain_min_points": 0},
+        {"terrain_z_std_per_m": -1.0},
+        {"terrain_z_std_per_m": "big"},
     ):
         with pytest.raises(ConfigError, match="terrain"):
             from_dict(MapConfig, bad)
@@ -305,6 +312,10 @@ def test_weighted_registration_keeps_the_lift_where_jumping_fixes_meet_a_slope(t
         return float(np.sqrt(np.mean((res.trajectory.xyz[:, 2] - truth.xyz[:, 2]) ** 2)))
 
     e_full, e_weighed, e_lift = z_rmse(full), z_rmse(weighed), z_rmse(lift_only)
+    # inf (what TOML, without null, can say) is the full registration, to the bit
+    full_inf = build_map(log, jumpy, dataclasses.replace(cfg, terrain_z_std_per_m=math.inf))
+    assert full_inf.height_map.equals(full.height_map)
+    np.testing.assert_array_equal(full_inf.trajectory.xyz, full.trajectory.xyz)
     assert full.stats["terrain_frames_registered"] > 0.5 * full.stats["frames"]
     assert weighed.stats["terrain_frames_registered"] == full.stats["terrain_frames_registered"]
     assert weighed.stats["terrain_mean_weight"] < 0.3 < full.stats["terrain_mean_weight"]
