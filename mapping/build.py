@@ -189,8 +189,8 @@ class MapConfig:
         The lifted height's error per metre driven between frames, against which each
         registration is weighed (:class:`~mapping.terrain.TerrainHeight`'s weighted
         registration, a Kalman update of each frame's height increment): the default
-        0.002 applies about a tenth of a typical frame's offset, so the height follows the
-        lift over a few metres and the registrations over tens of metres. Chosen on
+        0.002 applies a twentieth to a tenth of a typical frame's offset, so the height
+        follows the lift over a few metres and the registrations over tens. Chosen on
         validation runs (lunar-demo-v2 seed 3, lunar-v2 seed 1; docs/experiments.md,
         "Weighted registration"). ``inf`` (None is stored as ``inf``: TOML has no null):
         every registration in full, the behaviour before, which on sparse coverage let the

@@ -37,8 +37,8 @@ registration is weighed against the prior's height increment since the frame bef
 ``grad h`` the slope of the frame's ground near the base (a plane fitted to its points) and
 ``jump`` the frame's horizontal displacement against the odometry's since the frame before
 (:func:`frame_jumps`), and the correction moves by ``q / (q + R)`` of the offset. At
-:class:`~mapping.build.MapConfig`'s default (0.002) that is about a tenth of a frame's
-offset: the height follows the prior over a few metres and the registrations over tens (a
+:class:`~mapping.build.MapConfig`'s default (0.002) that is a twentieth to a tenth of a
+frame's offset: the height follows the prior over a few metres and the registrations over tens (a
 complementary filter). RSSI fixes move by only centimetres between frames a metre apart,
 so their weights come from ``q`` against the registration's own variance, not from the
 jump. ``z_std_per_m=None`` (or ``inf``): every registration in full (the behaviour before
