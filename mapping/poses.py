@@ -20,7 +20,7 @@ from locmap.trajectory import Trajectory
 if TYPE_CHECKING:
     from mapping.build import MapConfig
 
-__all__ = ["auto_bounds", "frame_poses", "lift_trajectory"]
+__all__ = ["auto_bounds", "frame_poses", "lift_trajectory", "nearest_steps"]
 
 
 def _is_planar(traj: Trajectory) -> bool:
@@ -101,10 +101,7 @@ def lift_trajectory(
     # the log's height and attitude at each pose's time (poses need not be the log's steps)
     t = trajectory.t
     z_at = np.interp(t, log.t, z)
-    step = np.clip(np.searchsorted(log.t, t), 0, log.n_steps - 1)
-    prev = np.clip(step - 1, 0, log.n_steps - 1)
-    nearer = np.abs(log.t[prev] - t) < np.abs(log.t[step] - t)
-    step = np.where(nearer, prev, step)
+    step = nearest_steps(log, t)
     roll, pitch = log.imu_rpy[step, 0], log.imu_rpy[step, 1]
     quat = quat_from_rpy(roll, pitch, trajectory.yaw)
     xyz = np.column_stack([trajectory.xyz[:, 0], trajectory.xyz[:, 1], z_at])
@@ -115,6 +112,15 @@ def lift_trajectory(
         cov6[:, 3, 3] = s_rp
         cov6[:, 4, 4] = s_rp
     return lifted, cov6
+
+
+def nearest_steps(log: SensorLog, t) -> np.ndarray:
+    """The log step nearest in time to each of ``t (M,)`` (the earlier one on a tie)."""
+    t = np.asarray(t, dtype=np.float64)
+    step = np.clip(np.searchsorted(log.t, t), 0, log.n_steps - 1)
+    prev = np.clip(step - 1, 0, log.n_steps - 1)
+    nearer = np.abs(log.t[prev] - t) < np.abs(log.t[step] - t)
+    return np.where(nearer, prev, step)
 
 
 def _integrate_height(log: SensorLog) -> tuple[np.ndarray, np.ndarray]:

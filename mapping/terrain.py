@@ -68,6 +68,7 @@ from locmap.errors import InputError
 from locmap.trajectory import Trajectory
 from mapping.cloud import frame_points
 from mapping.grid import check_bounds, grid_shape
+from mapping.poses import nearest_steps
 
 __all__ = ["TerrainHeight", "apply_height_corrections", "frame_jumps"]
 
@@ -419,11 +420,7 @@ def frame_jumps(log, trajectory: Trajectory, pose_idx) -> tuple[np.ndarray, np.n
     step_xy = np.column_stack([c * d[1:, 0] - s * d[1:, 1], s * d[1:, 0] + c * d[1:, 1]])
     xy = np.vstack([[0.0, 0.0], np.cumsum(step_xy, axis=0)])
     path = np.concatenate([[0.0], np.cumsum(np.hypot(d[1:, 0], d[1:, 1]))])
-    # the log step of each trajectory pose: the nearest in time (as lift_trajectory's)
-    t = trajectory.t[pose_idx]
-    step = np.clip(np.searchsorted(log.t, t), 0, log.n_steps - 1)
-    prev = np.clip(step - 1, 0, log.n_steps - 1)
-    step = np.where(np.abs(log.t[prev] - t) < np.abs(log.t[step] - t), prev, step)
+    step = nearest_steps(log, trajectory.t[pose_idx])  # as lift_trajectory places a pose
     distance = np.zeros(len(pose_idx))
     jump = np.zeros(len(pose_idx))
     if len(pose_idx) < 2:
