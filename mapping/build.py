@@ -414,7 +414,7 @@ def build_map(
             z_std_per_m=config.terrain_z_std_per_m,
         )
     distance_m = jump_m = None
-    if terrain is not None and config.terrain_z_std_per_m is not None:
+    if terrain is not None and terrain.z_std_per_m is not None:  # weighted (inf: None)
         distance_m, jump_m = frame_jumps(log, trajectory, pose_idx[frames])
     t_terrain = 0.0
     disable = None if progress is None else not progress
@@ -461,20 +461,7 @@ def build_map(
             "terrain_height": terrain is not None,
             "terrain_frames_registered": 0 if terrain is None else terrain.frames_registered,
             "terrain_final_correction_m": 0.0 if terrain is None else terrain.correction_m,
-            # the mean share of a registered frame's offset applied (1: all in full)
-            "terrain_mean_weight": (
-                None
-                if terrain is None or not terrain.frames_registered
-                else float(
-                    np.mean(
-                        [
-                            w
-                            for w, n in zip(terrain.frame_weight, terrain.frame_points_used)
-                            if n > 0
-                        ]
-                    )
-                )
-            ),
+            "terrain_mean_weight": None if terrain is None else terrain.mean_weight,
             "terrain_s": t_terrain,
             "bounds": tuple(float(b) for b in bounds),
             "shape": raw.shape,

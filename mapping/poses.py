@@ -115,7 +115,7 @@ def lift_trajectory(
 
 
 def nearest_steps(log: SensorLog, t) -> np.ndarray:
-    """The log step nearest in time to each of ``t (M,)`` (the earlier one on a tie)."""
+    """The log step nearest in time to each of ``t (M,)`` (the later one on a tie)."""
     t = np.asarray(t, dtype=np.float64)
     step = np.clip(np.searchsorted(log.t, t), 0, log.n_steps - 1)
     prev = np.clip(step - 1, 0, log.n_steps - 1)

@@ -372,6 +372,12 @@ class TerrainHeight:
         return T, var
 
     @property
+    def mean_weight(self) -> float | None:
+        """The mean share of a registered frame's offset applied (1: all in full; None: none)."""
+        w = [w for w, n in zip(self.frame_weight, self.frame_points_used, strict=True) if n > 0]
+        return float(np.mean(w)) if w else None
+
+    @property
     def frames_registered(self) -> int:
         """Frames whose height was registered (the others kept the prior's increment)."""
         return sum(1 for n in self.frame_points_used if n > 0)

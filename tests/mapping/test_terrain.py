@@ -312,10 +312,9 @@ def test_weighted_registration_keeps_the_lift_where_jumping_fixes_meet_a_slope(t
         return float(np.sqrt(np.mean((res.trajectory.xyz[:, 2] - truth.xyz[:, 2]) ** 2)))
 
     e_full, e_weighed, e_lift = z_rmse(full), z_rmse(weighed), z_rmse(lift_only)
-    # inf (what TOML, without null, can say) is the full registration, to the bit
-    full_inf = build_map(log, jumpy, dataclasses.replace(cfg, terrain_z_std_per_m=math.inf))
-    assert full_inf.height_map.equals(full.height_map)
-    np.testing.assert_array_equal(full_inf.trajectory.xyz, full.trajectory.xyz)
+    # None is stored as inf (what TOML, without null, can say): every offset in full
+    assert cfg.terrain_z_std_per_m == math.inf
+    assert full.stats["terrain_mean_weight"] == 1.0
     assert full.stats["terrain_frames_registered"] > 0.5 * full.stats["frames"]
     assert weighed.stats["terrain_frames_registered"] == full.stats["terrain_frames_registered"]
     assert weighed.stats["terrain_mean_weight"] < 0.3 < full.stats["terrain_mean_weight"]
