@@ -36,6 +36,7 @@ __all__ = [
     "available_localizers",
     "initial_estimate",
     "iter_steps",
+    "localizer_algorithm_version",
     "localizer_family",
     "localizer_info",
     "make_localizer",
@@ -311,6 +312,20 @@ def localizer_family(name: str) -> str:
     factory = LOCALIZERS.get(name)  # first: resolving a plug-in may register its metadata
     family = LOCALIZERS.metadata(name).get("family") or getattr(factory, "family", None)
     return str(family) if family else name
+
+
+def localizer_algorithm_version(name: str) -> int:
+    """The ``algorithm_version`` of a registered localizer's factory (default 1).
+
+    A localizer raises it when the same parameters give other outputs than before, so that
+    cached runs of the earlier version are not reused (:mod:`locmap.study`).
+    """
+    version = getattr(_factory(name), "algorithm_version", 1)
+    if isinstance(version, bool) or not isinstance(version, int) or version < 1:
+        raise ConfigError(
+            f"localizer {name!r}: algorithm_version must be an integer >= 1, got {version!r}"
+        )
+    return version
 
 
 def _factory(name: str) -> Callable[..., Localizer]:

@@ -137,13 +137,23 @@ class ISAM2Slam(Pose3Steps):
         numbers to ~1e-14 per step; the smoothed trajectory moves by < 1e-6 m. None: on in 3-D
         mode, off in planar mode, whose numbers stay those of the Pose2 smoother bit for bit.
     fold_blind_steps : bool
-        3-D mode: a step without landmark observations does not update iSAM2; its odometry
-        joins the next observing step's between factor (composed, with the composed noise)
-        and its estimate is the last one composed with the odometry since, with that
-        marginal propagated (what iSAM2 would give, to first order). On a coverage log
-        whose landmarks come at 5 Hz of 20 Hz steps this hands iSAM2 a fifth of the poses.
-        ``finalize`` still solves the graph of every pose and factor (``final_batch``;
-        without it the folded poses are composed from their keyframe's smoothed pose).
+        3-D mode: a step without landmark observations does not update iSAM2. Its estimate
+        is the last one composed with the odometry since, with that marginal propagated and
+        conditioned on the step's attitude measurement (what iSAM2 would give, to first
+        order). On a coverage log whose landmarks come at 5 Hz of 20 Hz steps this hands
+        iSAM2 a fifth of the updates. What becomes of the step's factors is ``keyframes``'
+        choice.
+    keyframes : bool
+        3-D mode with ``fold_blind_steps``: a blind step is not a variable of the smoother.
+        Its odometry joins the next observing step's between factor (composed, with the
+        composed covariance), so the smoother's poses are the observing steps (keyframes),
+        and ``finalize`` places each blind step by its odometry from the keyframe before it,
+        with its share of the smoother's correction up to the next keyframe. Its attitude
+        measurement enters its causal estimate, not the graph. iSAM2's cost per update
+        grows with the number of its cliques (gtsam 4.3.0 walks the whole re-eliminated
+        tree after every update, docs/experiments.md "The iSAM2 growth"), so this keeps
+        that growth to a quarter on such logs. False: every step is a variable (its
+        factors wait for the next update), as before.
     factorization : {"qr", "cholesky"} or None
         How iSAM2 eliminates its cliques (GTSAM's ``ISAM2Params.factorization``). Cholesky
         works on the normal equations, whose condition number is the square of the
@@ -160,6 +170,8 @@ class ISAM2Slam(Pose3Steps):
 
     name = "isam2"
     uses_truth = False
+    #: the outputs of version 2 differ from 1: keyframes in 3-D mode (blind steps no variables)
+    algorithm_version = 2
 
     @classmethod
     def check_params(cls, **params) -> None:
@@ -172,6 +184,7 @@ class ISAM2Slam(Pose3Steps):
         check_flag("final_batch", p["final_batch"])
         check_flag("root_marginal", p["root_marginal"], allow_none=True)
         check_flag("fold_blind_steps", p["fold_blind_steps"])
+        check_flag("keyframes", p["keyframes"])
         f = p["factorization"]
         if f is not None and f not in FACTORIZATIONS:
             raise ConfigError(
@@ -193,6 +206,7 @@ class ISAM2Slam(Pose3Steps):
         root_marginal: bool | None = None,
         fold_blind_steps: bool = True,
         factorization: str | None = None,
+        keyframes: bool = True,
     ) -> None:
         self.check_params(
             noise=noise,
@@ -208,8 +222,10 @@ class ISAM2Slam(Pose3Steps):
             root_marginal=root_marginal,
             fold_blind_steps=fold_blind_steps,
             factorization=factorization,
+            keyframes=keyframes,
         )
         self.factorization = factorization
+        self.keyframes = keyframes
         if root_marginal is not None and not isinstance(root_marginal, bool):
             raise ConfigError(f"root_marginal: expected true, false or None, got {root_marginal!r}")
         self.root_marginal = root_marginal

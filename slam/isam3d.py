@@ -29,11 +29,15 @@ GTSAM's Pose3 tangent is ``(omega, v)`` in the body frame (it perturbs on the ri
 :class:`~locmap.localization.PoseEstimate` carries. Each step's estimate and marginal come
 from the root clique (:func:`root_marginal`); a step without observations waits for the next
 observing one (``fold_blind_steps``), its estimate an EKF step of the previous one through
-the odometry and the attitude factor.
+the odometry and the attitude factor. With ``keyframes`` (the default) such a step is no
+variable at all: the poses are the observing steps, and each between factor composes the
+odometry since the keyframe before (its blind steps' relative tilt at the IMU's accuracy,
+their attitude factors being gone).
 """
 
 from __future__ import annotations
 
+import itertools
 import math
 
 import numpy as np
@@ -337,6 +341,14 @@ class Pose3Steps:
         self._pending_graph, self._pending_values = g.NonlinearFactorGraph(), g.Values()
         # every factor handed to iSAM2, for the QR rebuild of a failed Cholesky update
         self._graph3 = g.NonlinearFactorGraph()
+        # keyframes (fold_blind_steps and keyframes): the last pose variable's step, the
+        # odometry composed since it (Pose3, 6x6 tangent covariance at its end), and per
+        # step its keyframe and its pose relative to it (None for a keyframe)
+        self._kf = 0
+        self._acc = None
+        self._step_kf: list[int] = []
+        self._step_rel: list = []
+        self._kf_meas: dict[int, object] = {}  # keyframe step -> its between measurement
 
     def _update3(self, graph, values) -> None:
         """``self._isam.update(graph, values)``; a failed automatic Cholesky goes on with QR.
@@ -410,19 +422,61 @@ class Pose3Steps:
             )
             meas = g.Pose3(g.Rot3(Rm), tm)
             self._odom = (meas, cov6)
-            graph.add(
-                g.BetweenFactorPose3(X(k - 1), X(k), meas, g.noiseModel.Gaussian.Covariance(cov6))
-            )
             pose = self._pose3.compose(meas)
+            if self._keyframes_on():
+                # the odometry since the last keyframe, composed (right perturbations, as
+                # _blind_update's prediction): one between factor per keyframe. A blind
+                # step's relative tilt is that of two IMU attitudes (std sqrt(2) imu_rp_rad):
+                # in the graph of every step its attitude factor pins it, and with the loose
+                # TILT_STD_RAD the composition would turn tilt into height through the
+                # lever arm of the steps after it (2-5 cm over four steps). The keyframe's
+                # own step keeps the loose tilt, which its attitude factor then fixes.
+                Q = cov6
+                if z.shape[0] == 0:  # a blind step (keyframes imply fold_blind_steps)
+                    Q = cov6.copy()
+                    tilt_var = 2.0 * max(self.noise.imu_rp_rad, _FLOOR) ** 2
+                    Q[0, 0] += tilt_var - TILT_STD_RAD**2  # the tilt enters these two alone
+                    Q[1, 1] += tilt_var - TILT_STD_RAD**2
+                if self._acc is None:
+                    self._acc = (meas, Q)
+                else:
+                    M, S = self._acc
+                    Ad = meas.inverse().AdjointMap()
+                    S = Ad @ S @ Ad.T + Q
+                    self._acc = (M.compose(meas), 0.5 * (S + S.T))
+                self._from = (self._kf, *self._acc)
+            else:
+                self._from = (k - 1, meas, cov6)
         b_up = R_rp.T @ _E_Z
-        graph.add(g.AttitudeFactorPose3(X(k), self._up, self._att_noise, g.Unit3(b_up)))
         if k > 0 and z.shape[0] == 0 and self.fold_blind_steps:
             # no observation: X(k)'s marginal is X(k-1)'s carried through the odometry and
-            # conditioned on the attitude factor (a small EKF step); the factors wait
+            # conditioned on the attitude measurement (a small EKF step); with keyframes the
+            # step is no variable, else its factors wait for the next update
             est, cov6 = self._blind_update(pose, b_up)
-            self._pending_graph.push_back(graph)
-            self._pending_values.insert(X(k), est)
+            if self._keyframes_on():
+                self._step_kf.append(self._kf)
+                self._step_rel.append(self._acc[0])
+            else:
+                graph.add(
+                    g.BetweenFactorPose3(
+                        X(k - 1), X(k), meas, g.noiseModel.Gaussian.Covariance(self._odom[1])
+                    )
+                )
+                graph.add(g.AttitudeFactorPose3(X(k), self._up, self._att_noise, g.Unit3(b_up)))
+                self._pending_graph.push_back(graph)
+                self._pending_values.insert(X(k), est)
             return self._estimate(k, step, rp, R_rp, est, cov6)
+        if k > 0:
+            j, M, S = self._from
+            graph.add(g.BetweenFactorPose3(X(j), X(k), M, g.noiseModel.Gaussian.Covariance(S)))
+            if self._keyframes_on():
+                self._kf_meas[k] = M
+                self._acc = None
+        graph.add(g.AttitudeFactorPose3(X(k), self._up, self._att_noise, g.Unit3(b_up)))
+        if self._keyframes_on():
+            self._kf = k
+            self._step_kf.append(k)
+            self._step_rel.append(None)
         values.insert(X(k), pose)
         if z.shape[0]:
             unknown = self.association in ("nn", "jcbb") or (
@@ -573,11 +627,11 @@ class Pose3Steps:
             dist = np.linalg.norm(lms[None, :, :] - pts[:, None, :], axis=2)
             cand = np.flatnonzero((dist <= self.candidate_radius_m).any(axis=0))
             if cand.size:
-                keys = [X(k - 1)] + [L(int(j)) for j in cand]
+                j0, M, S = self._from  # X(k-1), or the last keyframe, and the odometry since
+                keys = [X(j0)] + [L(int(j)) for j in cand]
                 joint = self._isam.jointMarginalCovariance(keys).fullMatrix()
-                # X(k-1)'s tangent -> X(k)'s (xi_k = Ad(m^-1) xi_{k-1} + xi_m, the between
+                # X(j0)'s tangent -> X(k)'s (xi_k = Ad(m^-1) xi_j0 + xi_m, the between
                 # factor's), then x, y, z, yaw of the predicted pose; landmarks are world points
-                M, S = self._odom
                 A = np.eye(joint.shape[0])
                 A[:6, :6] = M.inverse().AdjointMap()
                 P = A @ joint @ A.T
@@ -616,8 +670,43 @@ class Pose3Steps:
         if self.final_batch:
             values = g.LevenbergMarquardtOptimizer(self._isam.getFactorsUnsafe(), values).optimize()
         self._final = values
-        T = np.array([values.atPose3(X(i)).matrix() for i in range(self._k + 1)])
+        if not self._keyframes_on():
+            T = np.array([values.atPose3(X(i)).matrix() for i in range(self._k + 1)])
+        else:
+            T = self._keyframe_trajectory(values)
         return Trajectory.from_matrices(np.array(self._t), T)
+
+    def _keyframes_on(self) -> bool:
+        return self.fold_blind_steps and self.keyframes
+
+    def _keyframe_trajectory(self, values) -> np.ndarray:
+        """Every step's smoothed pose ``(N, 4, 4)`` from the keyframes' (``keyframes``).
+
+        A blind step ``i`` after keyframe ``j`` is ``T_j M_ji Exp(a xi)``: its odometry from
+        ``j``, with the fraction ``a = (i - j) / (b - j)`` of the correction ``xi =
+        Log((T_j M_jb)^-1 T_b)`` that the smoother put between ``j`` and the next keyframe
+        ``b`` (none after the last keyframe: odometry alone).
+        """
+        g = self._g
+        X = g.symbol_shorthand.X
+        kf_pose = {j: values.atPose3(X(j)) for j in self._kf_meas}
+        kf_pose[0] = values.atPose3(X(0))
+        nxt = {}  # keyframe -> (next keyframe, correction)
+        order = sorted(kf_pose)
+        for a, b in itertools.pairwise(order):
+            pred = kf_pose[a].compose(self._kf_meas[b])
+            nxt[a] = (b, g.Pose3.Logmap(pred.between(kf_pose[b])))
+        T = np.empty((len(self._step_kf), 4, 4))
+        for i, (j, rel) in enumerate(zip(self._step_kf, self._step_rel)):
+            if rel is None:
+                T[i] = kf_pose[j].matrix()
+                continue
+            pose = kf_pose[j].compose(rel)
+            if j in nxt:
+                b, xi = nxt[j]
+                pose = pose.compose(g.Pose3.Expmap(((i - j) / (b - j)) * xi))
+            T[i] = pose.matrix()
+        return T
 
 
 def _skew(v) -> np.ndarray:

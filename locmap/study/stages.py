@@ -165,6 +165,13 @@ def _stage_localize(cache: StageCache, explore_dir: Path, spec: LocalizerSpec, s
     # outputs 2: also z_variances.npy (a localizer that estimates z); folders of the earlier
     # layout lack it, so they are not reused
     inputs["outputs"] = 2
+    # a localizer whose outputs changed for the same parameters says so (README, plug-ins);
+    # version 1 adds nothing, so that the keys of the others stay those cached
+    from locmap.localization import localizer_algorithm_version
+
+    version = localizer_algorithm_version(spec.name)
+    if version != 1:
+        inputs["algorithm_version"] = version
 
     def compute(folder: Path):
         from locmap.localization import make_localizer, run_localizer_full

@@ -78,6 +78,7 @@ BAD = [
     ("isam2", {"final_batch": 1}, "final_batch"),
     ("isam2", {"root_marginal": "yes"}, "root_marginal"),
     ("isam2", {"fold_blind_steps": None}, "fold_blind_steps"),
+    ("isam2", {"keyframes": "yes"}, "keyframes"),
 ]
 
 

@@ -334,3 +334,50 @@ def test_log_anchors_and_survey_reach_factories():
         unregister("needs-survey")
     assert seen["anchors"] is log.rssi_anchors
     assert seen["survey"][0] is log.survey_xy and seen["survey"][1] is log.survey_rssi_dbm
+
+
+def test_algorithm_version_defaults_to_1_and_is_checked():
+    from locmap.localization import localizer_algorithm_version
+
+    assert localizer_algorithm_version("dead-reckoning") == 1
+    assert localizer_algorithm_version("isam2") == 2
+
+    class Odd:
+        algorithm_version = "2"
+
+    register("odd-version", Odd)
+    try:
+        with pytest.raises(ConfigError, match="odd-version.*algorithm_version"):
+            localizer_algorithm_version("odd-version")
+    finally:
+        unregister("odd-version")
+
+
+def test_localize_stage_key_carries_a_raised_algorithm_version(tmp_path):
+    """Version 1 leaves the key as before (cached runs stay valid); a raised one joins it."""
+    from locmap.study import stages
+    from locmap.study.config import LocalizerSpec
+
+    seen = []
+
+    class Cache:
+        root = tmp_path
+
+        def run(self, stage, inputs, compute):
+            seen.append((stage, dict(inputs)))
+            return tmp_path
+
+    explore = tmp_path / "0123abcd"
+    explore.mkdir()
+    for name in ("dead-reckoning", "isam2"):
+        stages._stage_localize(Cache(), explore, LocalizerSpec(name, name, {}), 0)
+    (s0, dr), (s1, isam) = seen
+    assert s0 == s1 == "localize"
+    assert dr == {
+        "explore": "0123abcd",
+        "name": "dead-reckoning",
+        "params": {},
+        "seed": 0,
+        "outputs": 2,
+    }
+    assert isam["algorithm_version"] == 2

@@ -216,11 +216,14 @@ def test_noiseless_run_over_relief_converges_to_truth(association):
         np.testing.assert_allclose(lm, log.world_landmarks[ids], atol=5e-3)
 
 
-def _run_nees(seeds, n_steps: int) -> np.ndarray:
-    """Per-run, per-step 4-DoF NEES of the causal (per-step) estimates."""
+def _run_nees(seeds, n_steps: int, thin: bool = False) -> np.ndarray:
+    """Per-run, per-step 4-DoF NEES of the causal (per-step) estimates (``thin``: landmarks
+    observed at every 4th step only)."""
     out = np.zeros((len(seeds), n_steps - 1))
     for r, seed in enumerate(seeds):
         log = terrain_loop_log(seed, n_steps=n_steps)
+        if thin:
+            log = _every_4th_step_observes(log)
         loc = ISAM2Slam(noise=log.noise)
         loc.reset(initial_estimate(log))
         est, covs = [], []
@@ -399,7 +402,7 @@ def test_folded_blind_steps_give_the_same_estimates():
     step from the previous one) and the keyframes' agree with iSAM2 updated at every step
     to iSAM2's own linearization tolerance, and the smoothed trajectories are the same."""
     log = _every_4th_step_observes(terrain_loop_log(3, n_steps=300))
-    a = ISAM2Slam(noise=log.noise)
+    a = ISAM2Slam(noise=log.noise, keyframes=False)
     b = ISAM2Slam(noise=log.noise, fold_blind_steps=False)
     for loc in (a, b):
         loc.reset(initial_estimate(log))
@@ -412,6 +415,50 @@ def test_folded_blind_steps_give_the_same_estimates():
     np.testing.assert_allclose(ta.xyz, tb.xyz, atol=1e-5)
     # every step is in the graph that finalize solved
     assert a._isam.getFactorsUnsafe().size() == b._isam.getFactorsUnsafe().size()
+
+
+@pytest.mark.parametrize("seed", [3, 4])
+def test_keyframes_leave_blind_steps_out_of_the_graph(seed):
+    """With keyframes (the default) only the observing steps are poses of the graph; the
+    estimates stay within a few mm of iSAM2 updated at every step (the blind steps'
+    attitudes enter through their IMU tilt in the composed odometry, not as factors), and
+    finalize puts each keyframe where the smoother has it and the blind steps between."""
+    log = _every_4th_step_observes(terrain_loop_log(seed, n_steps=300))
+    a = ISAM2Slam(noise=log.noise)
+    b = ISAM2Slam(noise=log.noise, fold_blind_steps=False)
+    for loc in (a, b):
+        loc.reset(initial_estimate(log))
+    for st in iter_steps(log):
+        ea, eb = a.step(st), b.step(st)
+        np.testing.assert_allclose(ea.T_world_base, eb.T_world_base, atol=5e-3)
+        P = b.pose_cov4
+        # measured: 9-10 % of the largest entry (the composed odometry is a little looser)
+        np.testing.assert_allclose(a.pose_cov4, P, rtol=0, atol=0.15 * np.abs(P).max())
+    ta, tb = a.finalize(), b.finalize()
+    np.testing.assert_allclose(ta.xyz, tb.xyz, atol=5e-3)  # measured 0.9-3.0 mm
+    observing = np.unique(np.append(log.landmarks.step, 0))
+    X = gtsam.symbol_shorthand.X
+    values = a._isam.calculateEstimate()
+    poses = [k for k in values.keys() if chr(gtsam.Symbol(k).chr()) == "x"]
+    assert sorted(gtsam.Symbol(k).index() for k in poses) == observing.tolist()
+    assert len(values.keys()) - len(poses) == len(a.landmark_map()[1])
+    smoothed = a._final  # the batch-polished values finalize placed the keyframes with
+    for k in observing[::7].tolist():
+        np.testing.assert_array_equal(ta.xyz[k], smoothed.atPose3(X(k)).translation())
+    # a blind step lies near the chord of its two keyframes (steps of about 5 cm)
+    mid = observing[10] + 2
+    chord = 0.5 * (ta.xyz[observing[10]] + ta.xyz[observing[11]])
+    assert np.linalg.norm(ta.xyz[mid] - chord) < 0.02
+
+
+def test_keyframe_pose_nees_over_10_runs_lies_in_chi2_bounds():
+    """The causal estimates with keyframes on logs observing at every 4th step: consistent
+    (measured: mean 3.45, 90 % of the steps inside; 3.49 and 93 % without keyframes)."""
+    runs = 10
+    per_step = _run_nees(range(100, 100 + runs), 300, thin=True).mean(axis=0)
+    lo, hi = chi2_bounds(4, runs)
+    assert lo <= per_step.mean() <= hi
+    assert np.mean((per_step >= lo) & (per_step <= hi)) >= 0.8
 
 
 def test_folded_run_with_unknown_association_and_no_final_batch():
@@ -451,21 +498,34 @@ _MARS_TAIL = Path(__file__).parents[2] / "data" / "logs" / "mars-v2-seed0-tail.h
 
 
 def test_qr_elimination_survives_the_mars_tail_where_cholesky_fails():
-    """The last 1404 steps of the mars-v2 coverage log (data/logs/README.md)."""
+    """The last 1404 steps of the mars-v2 coverage log (data/logs/README.md), with every
+    step a variable (``keyframes=False``): its 815 standing blind poses break Cholesky."""
     log = read_sensorlog(_MARS_TAIL)
+    every = {"keyframes": False}
     with pytest.raises(RuntimeError, match="Indeterminate linear system"):
-        run_localizer(log, make_localizer("isam2", log=log, factorization="cholesky"), seed=0)
-    qr = make_localizer("isam2", log=log, factorization="qr")
+        loc = make_localizer("isam2", log=log, factorization="cholesky", **every)
+        run_localizer(log, loc, seed=0)
+    qr = make_localizer("isam2", log=log, factorization="qr", **every)
     traj_qr, _ = run_localizer(log, qr, seed=0)
     assert qr.qr_fallback_step is None
     # 1404 steps, 815 of them blind at the end: the smoothed path stays near the truth
     assert ate(traj_qr, log.truth_trajectory()).translation.rmse < 0.5
-    # the default: Cholesky, which fails at the last (flushed) update and goes on with QR
-    loc = make_localizer("isam2", log=log)
+    # no factorization given: Cholesky, which fails at the last (flushed) update and goes on
+    # with QR
+    loc = make_localizer("isam2", log=log, **every)
     traj, _ = run_localizer(log, loc, seed=0)
     assert loc.qr_fallback_step == log.n_steps - 1
     assert loc._isam.params().getFactorization() == "QR"
     np.testing.assert_allclose(traj.xyz, traj_qr.xyz, atol=1e-6)
+    # the default, keyframes: the standing steps are no variables and Cholesky holds, with
+    # QR's trajectory (measured 1e-13 m) and within 3 mm of every step's
+    kf = make_localizer("isam2", log=log)
+    traj_kf, _ = run_localizer(log, kf, seed=0)
+    assert kf.qr_fallback_step is None
+    assert kf._isam.params().getFactorization() == "CHOLESKY"
+    kf_qr = make_localizer("isam2", log=log, factorization="qr")
+    np.testing.assert_allclose(traj_kf.xyz, run_localizer(log, kf_qr, seed=0)[0].xyz, atol=1e-9)
+    np.testing.assert_allclose(traj_kf.xyz, traj_qr.xyz, atol=5e-3)
 
 
 def test_a_failed_cholesky_marginal_also_goes_on_with_qr(monkeypatch):
