@@ -397,12 +397,11 @@ def test_attitude_factor_jacobian_of_the_blind_step_update():
     np.testing.assert_allclose(H, J, atol=1e-8)
 
 
-def test_folded_blind_steps_give_the_same_estimates():
-    """Steps without observations wait for the next observing step; their estimates (an EKF
-    step from the previous one) and the keyframes' agree with iSAM2 updated at every step
-    to iSAM2's own linearization tolerance, and the smoothed trajectories are the same."""
-    log = _every_4th_step_observes(terrain_loop_log(3, n_steps=300))
-    a = ISAM2Slam(noise=log.noise, keyframes=False)
+def _against_every_step(log, cov_share: float, **params):
+    """Run ``ISAM2Slam(**params)`` beside iSAM2 updated at every step, checking each step's
+    estimate (5 mm) and 4-DoF covariance (``cov_share`` of its largest entry); returns the
+    folded smoother and both smoothed trajectories."""
+    a = ISAM2Slam(noise=log.noise, **params)
     b = ISAM2Slam(noise=log.noise, fold_blind_steps=False)
     for loc in (a, b):
         loc.reset(initial_estimate(log))
@@ -410,8 +409,17 @@ def test_folded_blind_steps_give_the_same_estimates():
         ea, eb = a.step(st), b.step(st)
         np.testing.assert_allclose(ea.T_world_base, eb.T_world_base, atol=5e-3)
         P = b.pose_cov4
-        np.testing.assert_allclose(a.pose_cov4, P, rtol=0, atol=0.02 * np.abs(P).max())
-    ta, tb = a.finalize(), b.finalize()
+        np.testing.assert_allclose(a.pose_cov4, P, rtol=0, atol=cov_share * np.abs(P).max())
+    return a, b, a.finalize(), b.finalize()
+
+
+def test_folded_blind_steps_give_the_same_estimates():
+    """Without keyframes, steps without observations wait for the next observing step; their
+    estimates (an EKF step from the previous one) and the observing steps' agree with iSAM2
+    updated at every step to iSAM2's own linearization tolerance, and the smoothed
+    trajectories are the same."""
+    log = _every_4th_step_observes(terrain_loop_log(3, n_steps=300))
+    a, b, ta, tb = _against_every_step(log, 0.02, keyframes=False)
     np.testing.assert_allclose(ta.xyz, tb.xyz, atol=1e-5)
     # every step is in the graph that finalize solved
     assert a._isam.getFactorsUnsafe().size() == b._isam.getFactorsUnsafe().size()
@@ -424,17 +432,8 @@ def test_keyframes_leave_blind_steps_out_of_the_graph(seed):
     attitudes enter through their IMU tilt in the composed odometry, not as factors), and
     finalize puts each keyframe where the smoother has it and the blind steps between."""
     log = _every_4th_step_observes(terrain_loop_log(seed, n_steps=300))
-    a = ISAM2Slam(noise=log.noise)
-    b = ISAM2Slam(noise=log.noise, fold_blind_steps=False)
-    for loc in (a, b):
-        loc.reset(initial_estimate(log))
-    for st in iter_steps(log):
-        ea, eb = a.step(st), b.step(st)
-        np.testing.assert_allclose(ea.T_world_base, eb.T_world_base, atol=5e-3)
-        P = b.pose_cov4
-        # measured: 9-10 % of the largest entry (the composed odometry is a little looser)
-        np.testing.assert_allclose(a.pose_cov4, P, rtol=0, atol=0.15 * np.abs(P).max())
-    ta, tb = a.finalize(), b.finalize()
+    # covariances: measured 9-10 % of the largest entry (the composed odometry is looser)
+    a, _, ta, tb = _against_every_step(log, 0.15)
     np.testing.assert_allclose(ta.xyz, tb.xyz, atol=5e-3)  # measured 0.9-3.0 mm
     observing = np.unique(np.append(log.landmarks.step, 0))
     X = gtsam.symbol_shorthand.X
