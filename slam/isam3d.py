@@ -37,7 +37,6 @@ their attitude factors being gone).
 
 from __future__ import annotations
 
-import itertools
 import math
 
 import numpy as np
@@ -54,6 +53,7 @@ from slam.ekf3d import (
     joint_nis3,
     step_elevations,
 )
+from slam.keyframes import blind_step_cov, compose_odometry, keyframe_trajectory
 from slam.models import check_step
 from slam.models3d import inverse_observation3, measurement_cov3
 
@@ -424,26 +424,12 @@ class Pose3Steps:
             self._odom = (meas, cov6)
             pose = self._pose3.compose(meas)
             if self._keyframes_on():
-                # the odometry since the last keyframe, composed (right perturbations, as
-                # _blind_update's prediction): one between factor per keyframe. A blind
-                # step's relative tilt is that of two IMU attitudes (std sqrt(2) imu_rp_rad):
-                # in the graph of every step its attitude factor pins it, and with the loose
-                # TILT_STD_RAD the composition would turn tilt into height through the
-                # lever arm of the steps after it (2-5 cm over four steps). The keyframe's
-                # own step keeps the loose tilt, which its attitude factor then fixes.
+                # the odometry since the last keyframe, composed: one between factor per
+                # keyframe (a blind step's tilt at the IMU's accuracy, slam.keyframes)
                 Q = cov6
                 if z.shape[0] == 0:  # a blind step (keyframes imply fold_blind_steps)
-                    Q = cov6.copy()
-                    tilt_var = 2.0 * max(self.noise.imu_rp_rad, _FLOOR) ** 2
-                    Q[0, 0] += tilt_var - TILT_STD_RAD**2  # the tilt enters these two alone
-                    Q[1, 1] += tilt_var - TILT_STD_RAD**2
-                if self._acc is None:
-                    self._acc = (meas, Q)
-                else:
-                    M, S = self._acc
-                    Ad = meas.inverse().AdjointMap()
-                    S = Ad @ S @ Ad.T + Q
-                    self._acc = (M.compose(meas), 0.5 * (S + S.T))
+                    Q = blind_step_cov(cov6, self.noise.imu_rp_rad, TILT_STD_RAD, _FLOOR)
+                self._acc = compose_odometry(self._acc, meas, Q)
                 self._from = (self._kf, *self._acc)
             else:
                 self._from = (k - 1, meas, cov6)
@@ -673,40 +659,11 @@ class Pose3Steps:
         if not self._keyframes_on():
             T = np.array([values.atPose3(X(i)).matrix() for i in range(self._k + 1)])
         else:
-            T = self._keyframe_trajectory(values)
+            T = keyframe_trajectory(self._g, values, self._step_kf, self._step_rel, self._kf_meas)
         return Trajectory.from_matrices(np.array(self._t), T)
 
     def _keyframes_on(self) -> bool:
         return self.fold_blind_steps and self.keyframes
-
-    def _keyframe_trajectory(self, values) -> np.ndarray:
-        """Every step's smoothed pose ``(N, 4, 4)`` from the keyframes' (``keyframes``).
-
-        A blind step ``i`` after keyframe ``j`` is ``T_j M_ji Exp(a xi)``: its odometry from
-        ``j``, with the fraction ``a = (i - j) / (b - j)`` of the correction ``xi =
-        Log((T_j M_jb)^-1 T_b)`` that the smoother put between ``j`` and the next keyframe
-        ``b`` (none after the last keyframe: odometry alone).
-        """
-        g = self._g
-        X = g.symbol_shorthand.X
-        kf_pose = {j: values.atPose3(X(j)) for j in self._kf_meas}
-        kf_pose[0] = values.atPose3(X(0))
-        nxt = {}  # keyframe -> (next keyframe, correction)
-        order = sorted(kf_pose)
-        for a, b in itertools.pairwise(order):
-            pred = kf_pose[a].compose(self._kf_meas[b])
-            nxt[a] = (b, g.Pose3.Logmap(pred.between(kf_pose[b])))
-        T = np.empty((len(self._step_kf), 4, 4))
-        for i, (j, rel) in enumerate(zip(self._step_kf, self._step_rel)):
-            if rel is None:
-                T[i] = kf_pose[j].matrix()
-                continue
-            pose = kf_pose[j].compose(rel)
-            if j in nxt:
-                b, xi = nxt[j]
-                pose = pose.compose(g.Pose3.Expmap(((i - j) / (b - j)) * xi))
-            T[i] = pose.matrix()
-        return T
 
 
 def _skew(v) -> np.ndarray:
