@@ -149,11 +149,12 @@ class ISAM2Slam(Pose3Steps):
         composed covariance), so the smoother's poses are the observing steps (keyframes),
         and ``finalize`` places each blind step by its odometry from the keyframe before it,
         with its share of the smoother's correction up to the next keyframe. Its attitude
-        measurement enters its causal estimate, not the graph. iSAM2's cost per update
-        grows with the number of its cliques (gtsam 4.3.0 walks the whole re-eliminated
-        tree after every update, docs/experiments.md "The iSAM2 growth"), so this keeps
-        that growth to a quarter on such logs. False: every step is a variable (its
-        factors wait for the next update), as before.
+        measurement enters its causal estimate, not the graph (its relative tilt enters the
+        composition at the IMU's accuracy, :mod:`slam.keyframes`). iSAM2's cost per update
+        grows with the number of its cliques (gtsam 4.3.0's destructor of the re-eliminated
+        top visits every clique of the tree, docs/experiments.md "Keyframes"): on lunar-v2's
+        97k-step coverage log this takes 319 s against 573. False: every step is a variable
+        (its factors wait for the next update), as before.
     factorization : {"qr", "cholesky"} or None
         How iSAM2 eliminates its cliques (GTSAM's ``ISAM2Params.factorization``). Cholesky
         works on the normal equations, whose condition number is the square of the

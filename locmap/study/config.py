@@ -303,7 +303,11 @@ def resolve_study(config: StudyConfig) -> _Resolved:
     """
     from locmap.config import from_dict, to_dict
     from locmap.errors import UnknownNameError
-    from locmap.localization import available_localizers, localizer_info
+    from locmap.localization import (
+        available_localizers,
+        localizer_algorithm_version,
+        localizer_info,
+    )
 
     if not isinstance(config, StudyConfig):
         raise ConfigError(f"expected a StudyConfig, got {type(config).__name__}")
@@ -365,6 +369,10 @@ def resolve_study(config: StudyConfig) -> _Resolved:
                 f"(known: {sorted(known)})"
             )
         _check_localizer_params(i, spec)
+        try:  # it joins the localize stage's cache key: a bad one must fail here, not there
+            localizer_algorithm_version(spec.name)
+        except ConfigError as exc:
+            raise ConfigError(f"localizers[{i}].name: {exc}") from None
     from locmap.sim.explore_config import ExploreConfig
     from mapping.build import MapConfig
     from traversability.data.trials import TrialParams

@@ -349,6 +349,14 @@ def test_algorithm_version_defaults_to_1_and_is_checked():
     try:
         with pytest.raises(ConfigError, match="odd-version.*algorithm_version"):
             localizer_algorithm_version("odd-version")
+        # a study names it before anything runs, as for its other fields
+        from locmap.study.config import LocalizerSpec, StudyConfig, resolve_study
+
+        cfg = StudyConfig(localizers=(LocalizerSpec("x", "dead-reckoning"),))
+        resolve_study(cfg)
+        bad = StudyConfig(localizers=(LocalizerSpec("x", "odd-version"),))
+        with pytest.raises(ConfigError, match=r"localizers\[0\]\.name: .*algorithm_version"):
+            resolve_study(bad)
     finally:
         unregister("odd-version")
 
