@@ -341,10 +341,9 @@ class Pose3Steps:
         self._pending_graph, self._pending_values = g.NonlinearFactorGraph(), g.Values()
         # every factor handed to iSAM2, for the QR rebuild of a failed Cholesky update
         self._graph3 = g.NonlinearFactorGraph()
-        # keyframes (fold_blind_steps and keyframes): the last pose variable's step, the
-        # odometry composed since it (Pose3, 6x6 tangent covariance at its end), and per
-        # step its keyframe and its pose relative to it (None for a keyframe)
-        self._kf = 0
+        # keyframes (fold_blind_steps and keyframes): the odometry composed since the last
+        # keyframe (Pose3, 6x6 tangent covariance at its end), and per step its keyframe
+        # (the last entry: the current one) and its pose relative to it (None for a keyframe)
         self._acc = None
         self._step_kf: list[int] = []
         self._step_rel: list = []
@@ -430,7 +429,7 @@ class Pose3Steps:
                 if z.shape[0] == 0:  # a blind step (keyframes imply fold_blind_steps)
                     Q = blind_step_cov(cov6, self.noise.imu_rp_rad, TILT_STD_RAD, _FLOOR)
                 self._acc = compose_odometry(self._acc, meas, Q)
-                self._from = (self._kf, *self._acc)
+                self._from = (self._step_kf[-1], *self._acc)
             else:
                 self._from = (k - 1, meas, cov6)
         b_up = R_rp.T @ _E_Z
@@ -440,27 +439,18 @@ class Pose3Steps:
             # step is no variable, else its factors wait for the next update
             est, cov6 = self._blind_update(pose, b_up)
             if self._keyframes_on():
-                self._step_kf.append(self._kf)
+                self._step_kf.append(self._step_kf[-1])
                 self._step_rel.append(self._acc[0])
             else:
-                graph.add(
-                    g.BetweenFactorPose3(
-                        X(k - 1), X(k), meas, g.noiseModel.Gaussian.Covariance(self._odom[1])
-                    )
-                )
-                graph.add(g.AttitudeFactorPose3(X(k), self._up, self._att_noise, g.Unit3(b_up)))
+                self._add_pose_factors(graph, k, b_up)
                 self._pending_graph.push_back(graph)
                 self._pending_values.insert(X(k), est)
             return self._estimate(k, step, rp, R_rp, est, cov6)
-        if k > 0:
-            j, M, S = self._from
-            graph.add(g.BetweenFactorPose3(X(j), X(k), M, g.noiseModel.Gaussian.Covariance(S)))
-            if self._keyframes_on():
-                self._kf_meas[k] = M
-                self._acc = None
-        graph.add(g.AttitudeFactorPose3(X(k), self._up, self._att_noise, g.Unit3(b_up)))
+        self._add_pose_factors(graph, k, b_up)
         if self._keyframes_on():
-            self._kf = k
+            if k > 0:
+                self._kf_meas[k] = self._from[1]
+                self._acc = None
             self._step_kf.append(k)
             self._step_rel.append(None)
         values.insert(X(k), pose)
@@ -661,6 +651,15 @@ class Pose3Steps:
         else:
             T = keyframe_trajectory(self._g, values, self._step_kf, self._step_rel, self._kf_meas)
         return Trajectory.from_matrices(np.array(self._t), T)
+
+    def _add_pose_factors(self, graph, k: int, b_up) -> None:
+        """``X(k)``'s between factor from ``self._from`` (none at step 0) and attitude factor."""
+        g = self._g
+        X = g.symbol_shorthand.X
+        if k > 0:
+            j, M, S = self._from
+            graph.add(g.BetweenFactorPose3(X(j), X(k), M, g.noiseModel.Gaussian.Covariance(S)))
+        graph.add(g.AttitudeFactorPose3(X(k), self._up, self._att_noise, g.Unit3(b_up)))
 
     def _keyframes_on(self) -> bool:
         return self.fold_blind_steps and self.keyframes

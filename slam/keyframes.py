@@ -26,7 +26,8 @@ def blind_step_cov(cov6, imu_rp_rad: float, loose_tilt_std: float, floor: float)
     tangent axes, which the tilt noise alone enters) has the loose ``loose_tilt_std``: in the
     graph of every step, the step's attitude factor pins it. Folded into a keyframe's factor
     the step has no attitude factor, and a loose tilt would turn into height through the
-    lever arm of the steps after it (2-5 cm over four steps on the demo's logs). So its
+    lever arm of the steps after it (the keyframes' z variance came out 16x that of every
+    step's graph on a 300-step test log that observes every 4th step). So its
     relative tilt gets the std of two IMU attitudes, ``sqrt(2) max(imu_rp_rad, floor)``.
     """
     Q = np.array(cov6, dtype=float, copy=True)
