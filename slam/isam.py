@@ -171,8 +171,10 @@ class ISAM2Slam(Pose3Steps):
 
     name = "isam2"
     uses_truth = False
-    #: the outputs of version 2 differ from 1: keyframes in 3-D mode (blind steps no variables)
-    algorithm_version = 2
+    #: the outputs of version 2 differ from 1: keyframes in 3-D mode (blind steps no variables);
+    #: version 3's in rounding only (slam.factors3d's per-step helpers in Python floats, the
+    #: root marginal inverted as a triangle: poses within 1e-13 m of version 2's)
+    algorithm_version = 3
 
     @classmethod
     def check_params(cls, **params) -> None:

@@ -40,10 +40,10 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from scipy.linalg.lapack import dtrtri
 
 from locmap.errors import ConfigError, InputError
 from locmap.localization import LogStep, PoseEstimate
-from locmap.sensorlog import SensorNoise
 from locmap.trajectory import Trajectory
 from slam.association import DISCARD, NEW, jcbb, nearest_neighbor
 from slam.ekf3d import (
@@ -53,11 +53,27 @@ from slam.ekf3d import (
     joint_nis3,
     step_elevations,
 )
+from slam.factors3d import (
+    _E_Z,
+    _FLOOR,
+    TILT_STD_RAD,
+    _landmark_rows,
+    _rot_z,
+    landmark_measurement3,
+    odometry_between3,
+    prior_cov6,
+    rot_roll_pitch,
+    unit3_basis,
+    xyz_yaw_cov,
+    xyz_yaw_jacobian,
+)
 from slam.keyframes import blind_step_cov, compose_odometry, keyframe_trajectory
 from slam.models import check_step
 from slam.models3d import inverse_observation3, measurement_cov3
 
+# the factor helpers live in slam.factors3d; re-exported, as they were defined here before
 __all__ = [
+    "TILT_STD_RAD",
     "landmark_measurement3",
     "odometry_between3",
     "prior_cov6",
@@ -68,214 +84,11 @@ __all__ = [
     "xyz_yaw_jacobian",
 ]
 
-#: Standard deviation (rad) of the relative tilt in an odometry factor: loose, since the
-#: attitude factors carry the IMU's roll and pitch (0.1 rad adds 0.04 % to their
-#: information at the default 2 mrad).
-TILT_STD_RAD = 0.1
 #: Standard deviation (m) of the prior on the start height when the initial estimate has none.
 Z_UNKNOWN_STD_M = 10.0
-#: Floors (m, rad) of the odometry and attitude standard deviations (see slam.isam._ODOM_FLOOR).
-_FLOOR = 1e-4
 _PRIOR_FLOOR = 1e-6
-_E_Z = np.array([0.0, 0.0, 1.0])
 #: The ``x, y, yaw`` block of an ``x, y, z, yaw`` matrix.
 _XY_YAW = np.ix_([0, 1, 3], [0, 1, 3])
-
-
-def rot_roll_pitch(roll, pitch) -> np.ndarray:
-    """``Ry(pitch) Rx(roll)`` (3, 3): the base's attitude in its levelled frame (REP-103)."""
-    # math, not numpy, on the two scalars: a few microseconds less per call, four calls per
-    # iSAM2 step (the same values with this numpy build, whose float64 sin and cos are
-    # libm's: checked bit for bit on 200k angles and on whole 3-D iSAM2 runs)
-    roll, pitch = float(roll), float(pitch)
-    cr, sr, cp, sp = math.cos(roll), math.sin(roll), math.cos(pitch), math.sin(pitch)
-    return np.array([[cp, sp * sr, sp * cr], [0.0, cr, -sr], [-sp, cp * sr, cp * cr]])
-
-
-def _rot_z(yaw) -> np.ndarray:
-    yaw = float(yaw)
-    c, s = math.cos(yaw), math.sin(yaw)
-    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
-
-
-def odometry_between3(
-    u, rp_prev, rp_cur, noise: SensorNoise, z_std_per_m: float, *, R_prev=None, R_cur=None
-):
-    """The relative pose ``T_{k-1}^-1 T_k`` an odometry step measures, and its covariance.
-
-    Parameters
-    ----------
-    u : (3,) array_like
-        ``dx, dy, dyaw``: the horizontal increment in the previous heading frame.
-    rp_prev, rp_cur : (2,) array_like
-        The IMU's roll and pitch at steps ``k-1`` and ``k``; the height follows their mean.
-    noise : SensorNoise
-    z_std_per_m : float
-        Height process noise per metre driven.
-    R_prev, R_cur : (3, 3) ndarray, optional
-        ``rot_roll_pitch`` of ``rp_prev`` and ``rp_cur``, when the caller has them already.
-
-    Returns
-    -------
-    R : (3, 3) ndarray
-        Relative rotation.
-    t : (3,) ndarray
-        Relative translation (in the frame of ``k-1``).
-    cov : (6, 6) ndarray
-        Covariance of GTSAM's between error, tangent ``(omega, v)`` at the measurement.
-    """
-    u = np.asarray(u, dtype=float)
-    dx, dy, dyaw = u.tolist()
-    (roll0, pitch0), (roll1, pitch1) = np.asarray(rp_prev, float), np.asarray(rp_cur, float)
-    # Python floats (the same IEEE operations as numpy's scalars; sin and cos as in
-    # rot_roll_pitch): this runs once per iSAM2 step
-    roll, pitch = 0.5 * (float(roll0) + float(roll1)), 0.5 * (float(pitch0) + float(pitch1))
-    kx, ky = -math.sin(pitch), math.cos(pitch) * math.sin(roll)
-    Rp = rot_roll_pitch(roll0, pitch0) if R_prev is None else R_prev
-    Rc = rot_roll_pitch(roll1, pitch1) if R_cur is None else R_cur
-    Rz = _rot_z(dyaw)
-    R = Rp.T @ Rz @ Rc
-    t = Rp.T @ np.array([dx, dy, kx * dx + ky * dy])
-    # the error xi of T_true = T_meas Exp(xi), linear in the noises
-    # n = (tilt_x, tilt_y, dyaw, dx, dy, dz_process)
-    A = np.zeros((6, 6))
-    A[0, 0] = A[1, 1] = 1.0  # tilt about the body x and y axes of k
-    A[:3, 2] = Rc[2]  # Rc^T e_z: the yaw increment turns about the world's vertical
-    A[3:, 3:] = Rc.T @ Rz.T @ np.array([[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [kx, ky, 1.0]])
-    s_x, s_y, s_yaw = (max(s, _FLOOR) for s in noise.odom_std(u).tolist())
-    # the IMU's part of the height noise (slam.ekf3d.height_process_var) is left out: here
-    # the tilt of X(k-1) is a variable, and its uncertainty already moves R_{k-1} t
-    var_z = (z_std_per_m * float(np.hypot(dx, dy))) ** 2 + _FLOOR**2
-    Sn = np.diag([TILT_STD_RAD**2, TILT_STD_RAD**2, s_yaw**2, s_x**2, s_y**2, var_z])
-    cov = A @ Sn @ A.T
-    return R, t, 0.5 * (cov + cov.T)
-
-
-def landmark_measurement3(meas, roll_pitch, noise: SensorNoise, *, R_rp=None, cov_rbe=None):
-    """Levelled-frame observations as base-frame points, with their bearing-range covariance.
-
-    Parameters
-    ----------
-    meas : (K, 3) array_like
-        ``range_m`` (horizontal), ``bearing_rad``, ``elevation_rad``.
-    roll_pitch : (2,) array_like
-        The IMU's roll and pitch at the step.
-    noise : SensorNoise
-    R_rp : (3, 3) ndarray, optional
-        ``rot_roll_pitch(*roll_pitch)``, when the caller has it already.
-    cov_rbe : (3, 3) ndarray, optional
-        ``measurement_cov3(noise)``, when the caller has it already.
-
-    Returns
-    -------
-    p_base : (K, 3) ndarray
-    cov : (K, 3, 3) ndarray
-        Covariance of ``(Unit3 local coordinates (2), range (1))``, in the tangent basis of
-        ``gtsam.Unit3(p_base)`` (:func:`unit3_basis`, the same formula as GTSAM's).
-    """
-    meas = np.asarray(meas, dtype=float).reshape(-1, 3)
-    k = meas.shape[0]
-    r, b, e = meas.T
-    cb, sb, te = np.cos(b), np.sin(b), np.tan(e)
-    r_cb, r_sb = r * cb, r * sb
-    J = np.zeros((k, 3, 3))  # d p_level / d (r, b, e)
-    J[:, 0, 0], J[:, 0, 1] = cb, -r_sb
-    J[:, 1, 0], J[:, 1, 1] = sb, r_cb
-    J[:, 2, 0], J[:, 2, 2] = te, r / np.cos(e) ** 2
-    if R_rp is None:
-        R_rp = rot_roll_pitch(*np.asarray(roll_pitch, dtype=float))
-    p_base = np.column_stack([r_cb, r_sb, r * te]) @ R_rp  # rows R_rp^T p_level
-    n = np.sqrt(np.add.reduce(p_base * p_base, axis=1))  # np.linalg.norm's own sum
-    D = np.empty((k, 3, 3))  # rows: the Unit3 basis of p_base (b1, b2), then its direction u
-    D[:, 2] = p_base / n[:, None]
-    _unit3_basis_rows(D[:, 2], D[:, 0], D[:, 1])
-    H = (D / n[:, None, None]) @ R_rp.T @ J  # d (Unit3 local, range) / d (r, b, e)
-    H[:, 2] *= n[:, None]  # the range row is u^T, not u^T / n
-    if cov_rbe is None:
-        cov_rbe = measurement_cov3(noise)
-    cov = H @ cov_rbe @ np.swapaxes(H, 1, 2)
-    return p_base, 0.5 * (cov + np.swapaxes(cov, 1, 2))
-
-
-def unit3_basis(u) -> np.ndarray:
-    """Tangent bases ``(K, 3, 2)`` of unit vectors ``u (K, 3)``, as ``gtsam.Unit3.basis``.
-
-    ``b1 = normalize(u x a)`` with ``a`` the coordinate axis of the smallest ``|u_i|``
-    (GTSAM's rule, ties to the first), ``b2 = u x b1``.
-    """
-    u = np.asarray(u, dtype=float).reshape(-1, 3)
-    B = np.empty((u.shape[0], 3, 2))
-    _unit3_basis_rows(u, B[:, :, 0], B[:, :, 1])
-    return B
-
-
-def _unit3_basis_rows(u, b1, b2) -> None:
-    """Write :func:`unit3_basis`'s two basis vectors of ``u (K, 3)`` into ``b1``, ``b2``.
-
-    Row by row in Python floats: iSAM2's 3-D mode calls it on the few observations of a
-    step, where this is 5x faster than the vectorised form (~15 numpy calls, about 45 us
-    for any K) and gives the same bits: ``u x e_a`` is ``+-`` two components of ``u`` and
-    an exact zero, so the norm is that of the two (IEEE addition commutes) and every other
-    operation is one correctly rounded ``*``, ``-``, ``/`` or ``sqrt`` as numpy's.
-    """
-    if len(u) == 0:
-        return
-    rows1, rows2 = [], []
-    for x, y, z in u.tolist():
-        ax, ay, az = abs(x), abs(y), abs(z)
-        if ax <= ay and ax <= az:  # u x e_x = (0, z, -y)
-            n = math.sqrt(z * z + y * y)
-            p, q, r = 0.0, z / n, -y / n
-        elif ay <= az:  # u x e_y = (-z, 0, x)
-            n = math.sqrt(x * x + z * z)
-            p, q, r = -z / n, 0.0, x / n
-        else:  # u x e_z = (y, -x, 0)
-            n = math.sqrt(y * y + x * x)
-            p, q, r = y / n, -x / n, 0.0
-        rows1.append((p, q, r))
-        rows2.append((y * r - z * q, z * p - x * r, x * q - y * p))  # u x b1
-    b1[...] = rows1
-    b2[...] = rows2
-
-
-def xyz_yaw_jacobian(R) -> np.ndarray:
-    """``d (x, y, z, yaw) / d (omega, v)`` (4, 6) of a pose with rotation ``R`` (3, 3).
-
-    Right perturbation ``T Exp(omega, v)``: the position moves by ``R v``, the rotation by
-    the world-frame rotation vector ``R omega``; yaw is ``atan2(R[1, 0], R[0, 0])``.
-    """
-    R = np.asarray(R, dtype=float)
-    c = R[:, 0]
-    h2 = c[0] ** 2 + c[1] ** 2
-    J = np.zeros((4, 6))
-    J[:3, 3:] = R
-    J[3, :3] = np.array([-c[2] * c[0] / h2, -c[2] * c[1] / h2, 1.0]) @ R
-    return J
-
-
-def xyz_yaw_cov(R, cov6) -> np.ndarray:
-    """The world ``x, y, z, yaw`` covariance (4, 4) of a Pose3 tangent covariance (6, 6)."""
-    J = xyz_yaw_jacobian(R)
-    P = J @ np.asarray(cov6, dtype=float) @ J.T
-    return 0.5 * (P + P.T)
-
-
-def prior_cov6(R, cov4, tilt_std: float = TILT_STD_RAD) -> np.ndarray:
-    """A Pose3 tangent covariance (6, 6) whose ``x, y, z, yaw`` part is ``cov4`` (4, 4).
-
-    The two remaining directions (tilt about the world's x and y axes) get ``tilt_std``,
-    independent of the rest; :func:`xyz_yaw_cov` of the result gives ``cov4`` back.
-    """
-    R = np.asarray(R, dtype=float)
-    J = np.zeros((6, 6))
-    J[:2, :3] = R[:2]  # world rotation vector x, y
-    J[2:] = xyz_yaw_jacobian(R)
-    S = np.zeros((6, 6))
-    S[0, 0] = S[1, 1] = tilt_std**2
-    S[2:, 2:] = np.asarray(cov4, dtype=float)
-    Ji = np.linalg.inv(J)
-    P = Ji @ S @ Ji.T
-    return 0.5 * (P + P.T)
 
 
 def root_marginal(isam, key) -> tuple[np.ndarray, np.ndarray]:
@@ -295,7 +108,9 @@ def root_marginal(isam, key) -> tuple[np.ndarray, np.ndarray]:
         Its marginal covariance, in the tangent space (as ``marginalCovariance``).
     """
     f = isam.marginalFactor(key)
-    R_inv = np.linalg.inv(f.R())
+    R_inv, info = dtrtri(f.R())  # R is upper triangular: 1/8 of np.linalg.inv's time
+    if info:
+        raise RuntimeError(f"root_marginal: singular marginal factor of key {key} (dtrtri {info})")
     cov = R_inv @ R_inv.T
     return R_inv @ f.d(), 0.5 * (cov + cov.T)
 
@@ -432,7 +247,7 @@ class Pose3Steps:
                 self._from = (self._step_kf[-1], *self._acc)
             else:
                 self._from = (k - 1, meas, cov6)
-        b_up = R_rp.T @ _E_Z
+        b_up = R_rp[2].copy()  # R_rp^T e_z: the world's up axis in the base frame
         if k > 0 and z.shape[0] == 0 and self.fold_blind_steps:
             # no observation: X(k)'s marginal is X(k-1)'s carried through the odometry and
             # conditioned on the attitude measurement (a small EKF step); with keyframes the
@@ -461,10 +276,7 @@ class Pose3Steps:
             if unknown:
                 self._flush()  # the joint marginal of the association needs X(k-1)
             assign = self._assign3(z, ids, pose, k, step)
-            p_base, covs = landmark_measurement3(
-                z, rp, self.noise, R_rp=R_rp, cov_rbe=self._cov_rbe
-            )
-            ranges = np.linalg.norm(p_base, axis=1).tolist()
+            p_base, covs, ranges = _landmark_rows(z, R_rp, self._cov_rbe)
             x_k, covariance = X(k), g.noiseModel.Gaussian.Covariance
             for i, j in enumerate(assign.tolist()):
                 if j == NEW:

@@ -340,7 +340,7 @@ def test_algorithm_version_defaults_to_1_and_is_checked():
     from locmap.localization import localizer_algorithm_version
 
     assert localizer_algorithm_version("dead-reckoning") == 1
-    assert localizer_algorithm_version("isam2") == 2
+    assert localizer_algorithm_version("isam2") == 3
 
     class Odd:
         algorithm_version = "2"
@@ -388,4 +388,4 @@ def test_localize_stage_key_carries_a_raised_algorithm_version(tmp_path):
         "seed": 0,
         "outputs": 2,
     }
-    assert isam["algorithm_version"] == 2
+    assert isam["algorithm_version"] == 3
