@@ -195,6 +195,16 @@ class MapConfig:
         "Weighted registration"). ``inf`` (None is stored as ``inf``: TOML has no null):
         every registration in full, the behaviour before, which on sparse coverage let the
         RSSI maps' heights wander.
+    terrain_anchor_m : float
+        Metres driven over which the registrations' correction decays back to the lifted
+        height (:class:`~mapping.terrain.TerrainHeight`'s ``anchor_m``): the registered height
+        keeps its frame-to-frame agreement and loses the chain's drift. It acts with the
+        weighted registration (a full one, ``terrain_z_std_per_m = inf``, applies each
+        frame's offset whole and so undoes the decay). ``inf`` (the default; None is stored
+        as ``inf``): no anchor. On sparse coverage (lunar-v2, 3 m lanes) 30
+        held the RSSI maps' height at the lift's accuracy, with strips still better than the
+        lift's alone and worse than with no anchor (docs/experiments.md, "Anchored terrain
+        height").
     """
 
     resolution: float = 0.05
@@ -232,6 +242,7 @@ class MapConfig:
     terrain_pixel_stride: int = 4
     terrain_fit: Literal["plane", "offset"] = "plane"
     terrain_z_std_per_m: float | None = 0.002
+    terrain_anchor_m: float | None = math.inf
 
     def __post_init__(self) -> None:
         # every field is checked here, with its name, so that no bad value reaches numpy or
@@ -288,6 +299,11 @@ class MapConfig:
             object.__setattr__(self, "terrain_z_std_per_m", math.inf)
         elif not (isinstance(z_std, (int, float)) and z_std == math.inf):
             _number("terrain_z_std_per_m", z_std, low=0.0)  # inf: the full registration
+        anchor = self.terrain_anchor_m
+        if anchor is None:  # stored as inf, as terrain_z_std_per_m
+            object.__setattr__(self, "terrain_anchor_m", math.inf)
+        elif not (isinstance(anchor, (int, float)) and anchor == math.inf):
+            _number("terrain_anchor_m", anchor, low=0.0, open_low=True)  # inf: no anchor
         for name, choices in _CHOICES.items():
             if getattr(self, name) not in choices:
                 allowed = ", ".join(repr(c) for c in choices)
@@ -412,9 +428,11 @@ def build_map(
             fit=config.terrain_fit,
             tilt_std_rad=math.sqrt(2.0) * max(log.noise.imu_rp_rad, 1e-4),
             z_std_per_m=config.terrain_z_std_per_m,
+            anchor_m=config.terrain_anchor_m,
         )
     distance_m = jump_m = None
-    if terrain is not None and terrain.z_std_per_m is not None:  # weighted (inf: None)
+    # weighted (z_std_per_m inf: None) or anchored: both need the metres between frames
+    if terrain is not None and (terrain.z_std_per_m is not None or terrain.anchored):
         distance_m, jump_m = frame_jumps(log, trajectory, pose_idx[frames])
     t_terrain = 0.0
     disable = None if progress is None else not progress

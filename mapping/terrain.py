@@ -46,8 +46,16 @@ the option).
 :func:`apply_height_corrections` writes the corrections (interpolated between frames) back
 into the trajectory.
 
-What it cannot do: nothing anchors the height but the start and revisited ground, so the
-height is still a chain, of registrations instead of odometry increments. On the demo's
+**Anchor** (``anchor_m``, off by default): before each frame the correction shrinks by
+``exp(-d / anchor_m)`` for ``d`` metres driven, so the height is the prior's over distances
+long against ``anchor_m`` and the registrations' over short ones. The prior's (the lift's)
+error stays near its size (0.2-0.45 m RMS on the coverage runs), while the registrations'
+correction, a chain, can wander by metres on sparse coverage; the anchor trades the strips'
+agreement between passes for the absolute height (docs/experiments.md, "Anchored terrain
+height").
+
+What it cannot do: without the anchor nothing holds the height but the start and revisited
+ground, so the height is still a chain, of registrations instead of odometry increments. On the demo's
 lunar-small-v0 coverage run (truth x, y, yaw with the IMU's attitude) the lifted height is
 0.445 m RMS off, the terrain-relative one 0.07 m: what is left comes from the ~8 % of frames
 that see no mapped ground (over a crest: they keep the lift's increment, which is worst
@@ -106,6 +114,9 @@ class TerrainHeight:
         The prior height's error per metre driven between frames: each registration is
         weighed against it (see the module's docstring; needs ``distance_m`` in
         :meth:`register`). None or ``inf``: every registration in full.
+    anchor_m : float
+        Metres driven over which the correction decays back to the prior (see the module's
+        docstring; needs ``distance_m`` in :meth:`register`). ``inf``: no anchor.
 
     Attributes
     ----------
@@ -135,6 +146,7 @@ class TerrainHeight:
         fit: str = "offset",
         tilt_std_rad: float = 0.003,
         z_std_per_m: float | None = None,
+        anchor_m: float = math.inf,
     ) -> None:
         self.bounds = check_bounds(bounds)
         self.resolution = float(resolution)
@@ -159,6 +171,9 @@ class TerrainHeight:
         # None and inf: every registration in full
         full = z_std_per_m is None or z_std_per_m == math.inf
         self.z_std_per_m = None if full else float(z_std_per_m)
+        if not anchor_m > 0:
+            raise InputError(f"anchor_m: must be > 0 (inf: no anchor), got {anchor_m!r}")
+        self.anchor_m = float(anchor_m)
         # flat per-cell sums: the mean height of the registered samples is the reference
         self._sum_z = np.zeros(self.rows * self.cols)
         self._count = np.zeros(self.rows * self.cols, np.int32)
@@ -320,6 +335,11 @@ class TerrainHeight:
         var_m2 : float
             Its height variance (NaN without ``prior_var_m2``).
         """
+        # the anchor: the correction shrinks toward the prior by a = exp(-d / anchor_m)
+        a = 1.0
+        if self.anchored and distance_m is not None:
+            a = math.exp(-float(distance_m) / self.anchor_m)
+            self.correction_m *= a
         T = np.array(T_world_base, dtype=np.float64)
         T[2, 3] += self.correction_m
         fp = frame_points(
@@ -361,6 +381,8 @@ class TerrainHeight:
                 self._var += max(float(prior_var_m2) - self._prior_var_last, 0.0)
             else:  # the first frame: as sure as the prior
                 self._var = float(prior_var_m2)
+            if a < 1.0:  # the height is now prior + a * correction: the two errors blended
+                self._var = a * a * self._var + (1.0 - a * a) * float(prior_var_m2)
             self._prior_var_last = float(prior_var_m2)
             var = self._var
         self._add(idx, z)
@@ -370,6 +392,11 @@ class TerrainHeight:
         self.frame_points_used.append(n if registered else 0)
         self.frame_weight.append(weight)
         return T, var
+
+    @property
+    def anchored(self) -> bool:
+        """Whether the correction decays back to the prior (a finite ``anchor_m``)."""
+        return math.isfinite(self.anchor_m)
 
     @property
     def mean_weight(self) -> float | None:

@@ -30,6 +30,20 @@ def _cfg_dict(obj) -> dict:
     return to_dict(obj)
 
 
+#: MapConfig options added after maps were cached, with the value that leaves the map as it
+#: was: at that value they stay out of the map stage's key, so the cached maps stay valid
+_MAP_KEY_UNCHANGED_AT = {"terrain_anchor_m": math.inf}
+
+
+def _map_key(map_cfg) -> dict:
+    """The map stage's key: the MapConfig, less the new options at their "as before" value."""
+    out = _cfg_dict(map_cfg)
+    for name, value in _MAP_KEY_UNCHANGED_AT.items():
+        if out.get(name) == value:
+            del out[name]
+    return out
+
+
 def _progress_on(progress: bool | None) -> bool:
     import sys
 
@@ -223,7 +237,7 @@ def _stage_map(
         "explore": explore_dir.name,
         "localize": loc_dir.name,
         "truth": truth_dir.name,
-        "map": _cfg_dict(res.map),
+        "map": _map_key(res.map),
     }
 
     def compute(folder: Path):

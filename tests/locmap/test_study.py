@@ -556,3 +556,20 @@ def test_dask_local_cluster_runs_the_chains(tiny, tmp_path):
     )
     res = run_study(cfg, tmp_path, progress=False)
     assert res.rows == [r for r in first.rows if r["localizer"] == "small"]
+
+
+def test_map_stage_key_leaves_a_new_option_out_at_its_old_value():
+    """terrain_anchor_m at inf (no anchor) keeps the map key of before (cached maps valid)."""
+    import math
+
+    from locmap.config import to_dict
+    from locmap.study.stages import _map_key
+    from mapping.build import MapConfig
+
+    before = to_dict(MapConfig())
+    del before["terrain_anchor_m"]
+    assert _map_key(MapConfig()) == before
+    assert _map_key(MapConfig(terrain_anchor_m=None)) == before
+    anchored = _map_key(MapConfig(terrain_anchor_m=30.0))
+    assert anchored["terrain_anchor_m"] == 30.0 and anchored != before
+    assert MapConfig().terrain_anchor_m == math.inf

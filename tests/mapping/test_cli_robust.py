@@ -116,6 +116,8 @@ BAD_FIELDS = [
     ("terrain_fit", "spline"),
     ("terrain_z_std_per_m", -0.1),
     ("terrain_z_std_per_m", math.nan),
+    ("terrain_anchor_m", 0.0),
+    ("terrain_anchor_m", math.nan),
 ]
 
 

@@ -254,6 +254,12 @@ def test_terrain_options_load_from_toml_and_are_checked(tmp_path):
     assert load_config(path, MapConfig).terrain_z_std_per_m == math.inf
     assert from_dict(MapConfig, {"terrain_z_std_per_m": 0.01}).terrain_z_std_per_m == 0.01
     assert MapConfig(terrain_z_std_per_m=None).terrain_z_std_per_m == math.inf  # writable
+    assert (
+        cfg.terrain_anchor_m == math.inf
+        and MapConfig(terrain_anchor_m=None).terrain_anchor_m == math.inf
+    )
+    path.write_text(path.read_text() + "terrain_anchor_m = 30.0\n")
+    assert load_config(path, MapConfig).terrain_anchor_m == 30.0
     assert (cfg.terrain_min_points, cfg.terrain_pixel_stride) == (50, 2)
     assert not any(k.startswith("terrain") for k in cfg.builder_options())
     for bad in (
@@ -264,6 +270,8 @@ def test_terrain_options_load_from_toml_and_are_checked(tmp_path):
         {"terrain_min_points": 0},
         {"terrain_z_std_per_m": -1.0},
         {"terrain_z_std_per_m": "big"},
+        {"terrain_anchor_m": -5.0},
+        {"terrain_anchor_m": "far"},
     ):
         with pytest.raises(ConfigError, match="terrain"):
             from_dict(MapConfig, bad)
@@ -363,3 +371,57 @@ def test_weight_follows_the_kalman_gain_of_the_increment(small_camera):
     w = results["jumped"][1]
     assert abs(w - q / (q + v + slope**2 * 1.0**2)) < 1e-3
     assert abs(results["jumped"][0] - (0.1 - w * 0.1)) < 5e-3
+
+
+def test_the_anchor_decays_the_correction_to_the_prior_in_closed_form(small_camera):
+    """Frames that cannot be registered (an empty reference): the correction shrinks by
+    exp(-d / anchor_m) per frame and the variance goes back to the prior's."""
+    K, T_bc, shape = small_camera
+    ground = AnalyticTerrain()
+    T_wb = se3_from_xyz_rpy([0.0, 0.0, float(loop_terrain(0.0, 0.0))], 0.0, 0.0, 0.0)
+    depth = to_depth_mm(render_depth(ground, K, T_wb @ T_bc, shape))
+    th = TerrainHeight((-2.0, 8.0, -5.0, 5.0), 0.05, min_points=10**9, anchor_m=4.0)
+    assert th.anchored and not TerrainHeight((0.0, 1.0, 0.0, 1.0), 0.05).anchored
+    T, var = th.register(depth, K, T_wb, T_bc, t=0.0, prior_var_m2=0.01, distance_m=0.0)
+    assert var == 0.01 and T[2, 3] == T_wb[2, 3]
+    th.correction_m, th._var = 0.5, 0.09  # as after registrations that moved the height
+    for k, (d, prior_var) in enumerate([(1.0, 0.012), (2.0, 0.02), (0.5, 0.021)]):
+        c0, v0, p0 = th.correction_m, th._var, th._prior_var_last
+        T, var = th.register(depth, K, T_wb, T_bc, t=1.0 + k, prior_var_m2=prior_var, distance_m=d)
+        a = math.exp(-d / 4.0)
+        assert th.correction_m == pytest.approx(a * c0, rel=1e-12)
+        assert T[2, 3] == pytest.approx(T_wb[2, 3] + a * c0, rel=1e-12)
+        # the prior's increment, then the blend toward the prior's variance
+        assert var == pytest.approx(a * a * (v0 + prior_var - p0) + (1 - a * a) * prior_var)
+    with pytest.raises(InputError, match="anchor_m"):
+        TerrainHeight((0.0, 1.0, 0.0, 1.0), 0.05, anchor_m=0.0)
+
+
+def test_the_anchor_holds_a_wandering_chain_at_the_lifts_height(two_pass):
+    """Jumping fixes over exact odometry (the lift exact): the weighted registrations' chain
+    wanders; anchored over 3 m, the height stays near the lift's; a very long anchor changes
+    nothing. (Against the full registration the anchor barely acts: each frame's offset,
+    applied in full, undoes its decay.)"""
+    log = two_pass
+    truth = log.truth_trajectory()
+    rng = np.random.default_rng(3)
+    se2 = truth.se2.copy()
+    se2[:, :2] += rng.normal(scale=1.0, size=(len(se2), 2))
+    jumpy = Trajectory.from_se2(
+        log.t, se2, z=0.0, roll_rad=log.imu_rpy[:, 0], pitch_rad=log.imu_rpy[:, 1]
+    )
+    cfg = MapConfig(resolution=0.1, fill=False, terrain_pixel_stride=1, terrain_z_std_per_m=0.01)
+    assert cfg.terrain_anchor_m == math.inf  # the default: no anchor
+    weighed = build_map(log, jumpy, cfg)
+    anchored = build_map(log, jumpy, dataclasses.replace(cfg, terrain_anchor_m=3.0))
+    long = build_map(log, jumpy, dataclasses.replace(cfg, terrain_anchor_m=1e12))
+    lift_only = build_map(log, jumpy, dataclasses.replace(cfg, terrain_height="never"))
+
+    def z_rmse(res):
+        return float(np.sqrt(np.mean((res.trajectory.xyz[:, 2] - truth.xyz[:, 2]) ** 2)))
+
+    assert anchored.stats["terrain_frames_registered"] == weighed.stats["terrain_frames_registered"]
+    assert z_rmse(lift_only) < 2.5e-3 < z_rmse(weighed)
+    assert z_rmse(anchored) < 0.6 * z_rmse(weighed)
+    assert z_rmse(anchored) < z_rmse(lift_only) + 1.5e-3
+    np.testing.assert_allclose(long.trajectory.xyz, weighed.trajectory.xyz, atol=1e-9)
