@@ -299,27 +299,37 @@ def test_frame_jumps_are_zero_for_odometry_and_see_a_jumped_fix(two_pass):
     np.testing.assert_allclose(jump, 0.0, atol=1e-9)
 
 
+def _jumpy_fixes(log: SensorLog) -> Trajectory:
+    """The truth's x, y with 1 m of fresh noise per step (RSSI-like fixes), z 0, the IMU's tilt."""
+    truth = log.truth_trajectory()
+    se2 = truth.se2.copy()
+    se2[:, :2] += np.random.default_rng(3).normal(scale=1.0, size=(len(se2), 2))
+    return Trajectory.from_se2(
+        log.t, se2, z=0.0, roll_rad=log.imu_rpy[:, 0], pitch_rad=log.imu_rpy[:, 1]
+    )
+
+
+def _z_rmse(res, truth: Trajectory) -> float:
+    return float(np.sqrt(np.mean((res.trajectory.xyz[:, 2] - truth.xyz[:, 2]) ** 2)))
+
+
 def test_weighted_registration_keeps_the_lift_where_jumping_fixes_meet_a_slope(two_pass):
     """Fixes that jump by a metre (as RSSI's) against exact odometry: weighed, the height
     stays near the (here exact) lift; in full, each registration adds slope x jump."""
     log = two_pass
     truth = log.truth_trajectory()
-    rng = np.random.default_rng(3)
-    se2 = truth.se2.copy()
-    se2[:, :2] += rng.normal(scale=1.0, size=(len(se2), 2))
-    jumpy = Trajectory.from_se2(
-        log.t, se2, z=0.0, roll_rad=log.imu_rpy[:, 0], pitch_rad=log.imu_rpy[:, 1]
-    )
+    jumpy = _jumpy_fixes(log)
     cfg = MapConfig(resolution=0.1, fill=False, terrain_pixel_stride=1, terrain_z_std_per_m=None)
     full = build_map(log, jumpy, cfg)
     weighed = build_map(log, jumpy, dataclasses.replace(cfg, terrain_z_std_per_m=0.01))
     default = build_map(log, jumpy, MapConfig(resolution=0.1, fill=False, terrain_pixel_stride=1))
     lift_only = build_map(log, jumpy, dataclasses.replace(cfg, terrain_height="never"))
 
-    def z_rmse(res):
-        return float(np.sqrt(np.mean((res.trajectory.xyz[:, 2] - truth.xyz[:, 2]) ** 2)))
-
-    e_full, e_weighed, e_lift = z_rmse(full), z_rmse(weighed), z_rmse(lift_only)
+    e_full, e_weighed, e_lift = (
+        _z_rmse(full, truth),
+        _z_rmse(weighed, truth),
+        _z_rmse(lift_only, truth),
+    )
     # None is stored as inf (what TOML, without null, can say): every offset in full
     assert cfg.terrain_z_std_per_m == math.inf
     assert full.stats["terrain_mean_weight"] == 1.0
@@ -328,7 +338,7 @@ def test_weighted_registration_keeps_the_lift_where_jumping_fixes_meet_a_slope(t
     assert weighed.stats["terrain_mean_weight"] < 0.3 < full.stats["terrain_mean_weight"]
     assert e_lift < 0.02 < e_full  # exact odometry: the lift is right, the chain wanders
     assert e_weighed < 0.5 * e_full
-    assert z_rmse(default) < 0.5 * e_full  # the default weighs too (less than 0.01 does)
+    assert _z_rmse(default, truth) < 0.5 * e_full  # the default weighs too (less than 0.01 does)
     assert default.stats["terrain_mean_weight"] < weighed.stats["terrain_mean_weight"]
     # the weighted registration is the default
     assert MapConfig().terrain_z_std_per_m == 0.002
@@ -404,12 +414,7 @@ def test_the_anchor_holds_a_wandering_chain_at_the_lifts_height(two_pass):
     applied in full, undoes its decay.)"""
     log = two_pass
     truth = log.truth_trajectory()
-    rng = np.random.default_rng(3)
-    se2 = truth.se2.copy()
-    se2[:, :2] += rng.normal(scale=1.0, size=(len(se2), 2))
-    jumpy = Trajectory.from_se2(
-        log.t, se2, z=0.0, roll_rad=log.imu_rpy[:, 0], pitch_rad=log.imu_rpy[:, 1]
-    )
+    jumpy = _jumpy_fixes(log)
     cfg = MapConfig(resolution=0.1, fill=False, terrain_pixel_stride=1, terrain_z_std_per_m=0.01)
     assert cfg.terrain_anchor_m == math.inf  # the default: no anchor
     weighed = build_map(log, jumpy, cfg)
@@ -417,11 +422,8 @@ def test_the_anchor_holds_a_wandering_chain_at_the_lifts_height(two_pass):
     long = build_map(log, jumpy, dataclasses.replace(cfg, terrain_anchor_m=1e12))
     lift_only = build_map(log, jumpy, dataclasses.replace(cfg, terrain_height="never"))
 
-    def z_rmse(res):
-        return float(np.sqrt(np.mean((res.trajectory.xyz[:, 2] - truth.xyz[:, 2]) ** 2)))
-
     assert anchored.stats["terrain_frames_registered"] == weighed.stats["terrain_frames_registered"]
-    assert z_rmse(lift_only) < 2.5e-3 < z_rmse(weighed)
-    assert z_rmse(anchored) < 0.6 * z_rmse(weighed)
-    assert z_rmse(anchored) < z_rmse(lift_only) + 1.5e-3
+    assert _z_rmse(lift_only, truth) < 2.5e-3 < _z_rmse(weighed, truth)
+    assert _z_rmse(anchored, truth) < 0.6 * _z_rmse(weighed, truth)
+    assert _z_rmse(anchored, truth) < _z_rmse(lift_only, truth) + 1.5e-3
     np.testing.assert_allclose(long.trajectory.xyz, weighed.trajectory.xyz, atol=1e-9)
