@@ -55,15 +55,15 @@ agreement between passes for the absolute height (docs/experiments.md, "Anchored
 height").
 
 What it cannot do: without the anchor nothing holds the height but the start and revisited
-ground, so the height is still a chain, of registrations instead of odometry increments. On the demo's
-lunar-small-v0 coverage run (truth x, y, yaw with the IMU's attitude) the lifted height is
-0.445 m RMS off, the terrain-relative one 0.07 m: what is left comes from the ~8 % of frames
-that see no mapped ground (over a crest: they keep the lift's increment, which is worst
-exactly there) and from a bias of about +1 mm per registered frame (the simulated frames'
-far rows lie ~1 mm higher than their near rows against the truth, even on the smoothest
-terrain: a pitch-like error that frame-to-frame registration cannot see). With a drifting
-x, y (dead reckoning) the registered height is that of the terrain under the *estimated*
-position, which is what makes the map consistent, not the true height.
+ground, so the height is still a chain, of registrations instead of odometry increments. On
+the demo's lunar-small-v0 coverage run (truth x, y, yaw with the IMU's attitude) the lifted
+height is 0.445 m RMS off, the terrain-relative one 0.07 m: what is left comes from the ~8 %
+of frames that see no mapped ground (over a crest: they keep the lift's increment, which is
+worst exactly there) and from a bias of about +1 mm per registered frame (the simulated
+frames' far rows lie ~1 mm higher than their near rows against the truth, even on the
+smoothest terrain: a pitch-like error that frame-to-frame registration cannot see). With a
+drifting x, y (dead reckoning) the registered height is that of the terrain under the
+*estimated* position, which is what makes the map consistent, not the true height.
 """
 
 from __future__ import annotations
