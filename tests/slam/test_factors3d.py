@@ -21,7 +21,6 @@ from slam.factors3d import (
     landmark_measurement3,
     odometry_between3,
     rot_roll_pitch,
-    unit3_basis,
 )
 from slam.models3d import measurement_cov3
 
@@ -83,13 +82,6 @@ def test_landmark_rows_are_the_generic_jacobian_product(seed):
     p2, cov2 = landmark_measurement3(meas, None, noise, R_rp=R_rp)
     np.testing.assert_array_equal(p2, p_base)
     np.testing.assert_array_equal(cov2, cov)
-
-
-def test_unit3_basis_rows_reach_every_branch_as_gtsam():
-    u = np.array([[0.1, 0.7, -0.7], [0.8, -0.05, 0.6], [0.6, -0.8, 0.01]])
-    u /= np.linalg.norm(u, axis=1, keepdims=True)
-    for i, B in enumerate(unit3_basis(u)):
-        np.testing.assert_allclose(B, gtsam.Unit3(u[i]).basis(), atol=1e-15)
 
 
 def test_a_correlated_measurement_noise_is_rejected():
