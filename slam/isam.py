@@ -60,7 +60,7 @@ from slam.association import (
     jcbb,
     nearest_neighbor,
 )
-from slam.isam3d import Pose3Steps, root_marginal
+from slam.isam3d import KEYFRAME_REVISIT_M, KEYFRAME_SPACING_M, Pose3Steps, root_marginal
 from slam.models import check_step, inverse_observation, measurement_cov, motion_model
 from slam.models3d import DEFAULT_Z_STD_PER_M
 
@@ -155,6 +155,20 @@ class ISAM2Slam(Pose3Steps):
         top visits every clique of the tree, docs/experiments.md "Keyframes"): on lunar-v2's
         97k-step coverage log this takes 319 s against 573. False: every step is a variable
         (its factors wait for the next update), as before.
+    keyframe_spacing_m : float
+        3-D mode: spatial keyframes. An observing step's observations enter the smoother only
+        once this much path (m, horizontal) has passed since the last step whose observations
+        did, or when one of them is a landmark's first sighting or a revisit
+        (``keyframe_revisit_m``); the other observing steps are blind steps (the association
+        still runs on them). Information is left out, none is counted twice, so the
+        estimate stays consistent. Fewer poses and factors: at 0.25 m (revisit 2 m) 0.6-0.7x
+        the time per step on the demo's coverage logs and 0.5-0.7x on lunar-v2's, for a
+        12-20 % larger aligned ATE and a less well pinned absolute heading (which the plain
+        ATE and the map see: docs/experiments.md, "Spatial keyframes"). 0 (default): every
+        observing step is a keyframe.
+    keyframe_revisit_m : float
+        With ``keyframe_spacing_m``: a landmark without a factor for this much path makes a
+        keyframe when seen again, so that every pass over a landmark ties in.
     factorization : {"qr", "cholesky"} or None
         How iSAM2 eliminates its cliques (GTSAM's ``ISAM2Params.factorization``). Cholesky
         works on the normal equations, whose condition number is the square of the
@@ -188,6 +202,8 @@ class ISAM2Slam(Pose3Steps):
         check_flag("root_marginal", p["root_marginal"], allow_none=True)
         check_flag("fold_blind_steps", p["fold_blind_steps"])
         check_flag("keyframes", p["keyframes"])
+        check_number("keyframe_spacing_m", p["keyframe_spacing_m"], low=0.0)
+        check_number("keyframe_revisit_m", p["keyframe_revisit_m"], low=0.0, low_open=True)
         f = p["factorization"]
         if f is not None and f not in FACTORIZATIONS:
             raise ConfigError(
@@ -210,6 +226,8 @@ class ISAM2Slam(Pose3Steps):
         fold_blind_steps: bool = True,
         factorization: str | None = None,
         keyframes: bool = True,
+        keyframe_spacing_m: float = KEYFRAME_SPACING_M,
+        keyframe_revisit_m: float = KEYFRAME_REVISIT_M,
     ) -> None:
         self.check_params(
             noise=noise,
@@ -226,7 +244,11 @@ class ISAM2Slam(Pose3Steps):
             fold_blind_steps=fold_blind_steps,
             factorization=factorization,
             keyframes=keyframes,
+            keyframe_spacing_m=keyframe_spacing_m,
+            keyframe_revisit_m=keyframe_revisit_m,
         )
+        self.keyframe_spacing_m = float(keyframe_spacing_m)
+        self.keyframe_revisit_m = float(keyframe_revisit_m)
         self.factorization = factorization
         self.keyframes = keyframes
         if root_marginal is not None and not isinstance(root_marginal, bool):
@@ -287,6 +309,8 @@ class ISAM2Slam(Pose3Steps):
         )
         self._mode: str | None = None  # "planar" or "3d", set by the first step
         self._cov4 = None
+        #: 3-D mode: observing steps whose observations were left out (keyframe_spacing_m)
+        self.spaced_out_steps = 0
 
     def _new_isam(self, factorization: str | None = None):
         """An empty ``gtsam.ISAM2`` with this smoother's settings (or ``factorization``)."""

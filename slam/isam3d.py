@@ -32,7 +32,10 @@ observing one (``fold_blind_steps``), its estimate an EKF step of the previous o
 the odometry and the attitude factor. With ``keyframes`` (the default) such a step is no
 variable at all: the poses are the observing steps, and each between factor composes the
 odometry since the keyframe before (its blind steps' relative tilt at the IMU's accuracy,
-their attitude factors being gone).
+their attitude factors being gone). Spatial keyframes (``keyframe_spacing_m > 0``, off by
+default) thin the observing steps too: one is a keyframe only after that much path, or at a
+landmark's first sighting or revisit; the others' observations are left out and they are
+blind steps (:meth:`Pose3Steps._is_keyframe`).
 """
 
 from __future__ import annotations
@@ -84,6 +87,9 @@ __all__ = [
     "xyz_yaw_jacobian",
 ]
 
+#: Spatial keyframes (``ISAM2Slam(keyframe_spacing_m=, keyframe_revisit_m=)``), in m of path.
+KEYFRAME_SPACING_M = 0.0
+KEYFRAME_REVISIT_M = 5.0
 #: Standard deviation (m) of the prior on the start height when the initial estimate has none.
 Z_UNKNOWN_STD_M = 10.0
 _PRIOR_FLOOR = 1e-6
@@ -163,6 +169,11 @@ class Pose3Steps:
         self._step_kf: list[int] = []
         self._step_rel: list = []
         self._kf_meas: dict[int, object] = {}  # keyframe step -> its between measurement
+        # spatial keyframes (keyframe_spacing_m): the path driven (m), at the last step whose
+        # observations entered the smoother, and at each landmark's last factor
+        self._path_m = 0.0
+        self._kf_path_m = 0.0
+        self._lm_path: dict[int, float] = {}
 
     def _update3(self, graph, values) -> None:
         """``self._isam.update(graph, values)``; a failed automatic Cholesky goes on with QR.
@@ -211,6 +222,7 @@ class Pose3Steps:
         R_rp = rot_roll_pitch(*rp)
         graph, values = g.NonlinearFactorGraph(), g.Values()
         k = self._k + 1
+        assign = None
         if k == 0:
             init = self._initial
             z0 = 0.0 if init.z is None else init.z
@@ -237,6 +249,18 @@ class Pose3Steps:
             meas = g.Pose3(g.Rot3(Rm), tm)
             self._odom = (meas, cov6)
             pose = self._pose3.compose(meas)
+            self._path_m += math.hypot(u[0], u[1])
+            if z.shape[0] and self.keyframe_spacing_m > 0:
+                # spatial keyframes: associate first, then keep the observations only at a
+                # keyframe (slam.isam's keyframe_spacing_m); the others' step is a blind one
+                if self._keyframes_on():
+                    self._from = (self._step_kf[-1], *compose_odometry(self._acc, meas, cov6))
+                else:
+                    self._from = (k - 1, meas, cov6)
+                assign = self._observe(z, ids, pose, k, step)
+                if not self._is_keyframe(assign):
+                    z, assign = z[:0], None
+                    self.spaced_out_steps += 1
             if self._keyframes_on():
                 # the odometry since the last keyframe, composed: one between factor per
                 # keyframe (a blind step's tilt at the IMU's accuracy, slam.keyframes)
@@ -270,12 +294,9 @@ class Pose3Steps:
             self._step_rel.append(None)
         values.insert(X(k), pose)
         if z.shape[0]:
-            unknown = self.association in ("nn", "jcbb") or (
-                self.association == "auto" and np.any(ids < 0)
-            )
-            if unknown:
-                self._flush()  # the joint marginal of the association needs X(k-1)
-            assign = self._assign3(z, ids, pose, k, step)
+            if assign is None:
+                assign = self._observe(z, ids, pose, k, step)
+            self._kf_path_m = self._path_m
             p_base, covs, ranges = _landmark_rows(z, R_rp, self._cov_rbe)
             x_k, covariance = X(k), g.noiseModel.Gaussian.Covariance
             for i, j in enumerate(assign.tolist()):
@@ -285,6 +306,7 @@ class Pose3Steps:
                     self._lm.append(np.full(3, np.nan))
                 elif j < 0:
                     continue
+                self._lm_path[j] = self._path_m
                 if math.isnan(self._lm[j][0]):  # first sighting: initial value from this step
                     self._lm[j] = np.asarray(pose.transformFrom(p_base[i]), dtype=float)
                     values.insert(L(j), self._lm[j])
@@ -363,6 +385,36 @@ class Pose3Steps:
             z=float(T[2, 3]),
             z_var=max(float(P4[2, 2]), 0.0),
         )
+
+    def _observe(self, z, ids, pose, k: int, step: LogStep) -> np.ndarray:
+        """The step's association (:meth:`_assign3`).
+
+        An unknown association needs the joint marginal with ``X(k-1)``: the waiting steps are
+        handed to iSAM2 first.
+        """
+        unknown = self.association in ("nn", "jcbb") or (
+            self.association == "auto" and np.any(ids < 0)
+        )
+        if unknown:
+            self._flush()
+        return self._assign3(z, ids, pose, k, step)
+
+    def _is_keyframe(self, assign: np.ndarray) -> bool:
+        """Whether an observing step's observations enter the smoother (spatial keyframes).
+
+        Yes once ``keyframe_spacing_m`` of path has passed since the last keyframe, or when it
+        sees a new landmark or one without a factor for ``keyframe_revisit_m`` of path (a
+        first sighting or a revisit: the loop closures stay).
+        """
+        s = self._path_m
+        if s - self._kf_path_m >= self.keyframe_spacing_m:
+            return True
+        for j in assign.tolist():
+            if j == NEW:
+                return True
+            if j >= 0 and s - self._lm_path.get(j, -math.inf) >= self.keyframe_revisit_m:
+                return True
+        return False
 
     def _assign3(self, z, ids, pose, k: int, step: LogStep) -> np.ndarray:
         """Map slots (or NEW / DISCARD) of the step's observations ``z (m, 3)``."""
