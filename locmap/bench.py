@@ -324,6 +324,7 @@ def bench_localize(
     quick: bool = False,
     repeats: int | None = None,
     seed: int = 0,
+    params: dict | None = None,
 ) -> list[dict]:
     """Time each localizer over a log: best-of-``repeats`` milliseconds per step and ATE.
 
@@ -338,6 +339,9 @@ def bench_localize(
     repeats : int, optional
         Runs per localizer (3; 1 with ``quick``).
     seed : int
+    params : dict, optional
+        Keyword arguments of the one localizer in ``names`` (checked before the log is read;
+        the row carries them).
 
     Returns
     -------
@@ -345,7 +349,7 @@ def bench_localize(
         One ``localize`` row per localizer: ``ms_per_step``, ``ate_rmse_m``.
     """
     from locmap.errors import ConfigError
-    from locmap.localization import available_localizers, make_localizer, run_localizer
+    from locmap.localization import LOCALIZERS, available_localizers, make_localizer, run_localizer
     from locmap.metrics import ate
     from locmap.outputs import check_seed
     from locmap.sensorlog import SensorLog, read_sensorlog
@@ -355,6 +359,13 @@ def bench_localize(
     if isinstance(repeats, bool) or not isinstance(repeats, int) or repeats < 1:
         raise ConfigError(f"repeats: expected an integer >= 1, got {repeats!r}")
     seed = check_seed(seed, name="seed")
+    params = dict(params or {})
+    if params:
+        if not names or len(names) != 1:
+            raise ConfigError("params: name exactly one localizer to pass parameters to")
+        check = getattr(LOCALIZERS.get(names[0]), "check_params", None)
+        if check is not None:
+            check(**params)
     if log is None:
         from locmap.testing import make_synthetic_log
 
@@ -364,7 +375,7 @@ def bench_localize(
     truth = log.truth_trajectory()
     rows = []
     for name in names or available_localizers():
-        loc = make_localizer(name, log=log)
+        loc = make_localizer(name, log=log, **params)
         last = {}
 
         def run(loc=loc, last=last):
@@ -378,6 +389,7 @@ def bench_localize(
                 "steps": log.n_steps,
                 "ms_per_step": 1e3 * seconds / log.n_steps,
                 "ate_rmse_m": ate(last["traj"], truth).translation.rmse,
+                **({"params": params} if params else {}),
             }
         )
     return rows
@@ -397,10 +409,22 @@ def configure_bench_localize(parser: argparse.ArgumentParser):
         "--repeats", type=positive_int, help="runs per localizer (3; 1 with --quick)"
     )
     parser.add_argument("--quick", action="store_true", help="a short log and one repeat")
+    parser.add_argument(
+        "--param",
+        action="append",
+        metavar="KEY=VALUE",
+        help="a parameter of the one --localizer (repeatable; TOML values)",
+    )
 
     def run(args: argparse.Namespace) -> int:
+        from locmap.config import parse_params
+
         rows = bench_localize(
-            args.log, args.localizer or None, quick=args.quick, repeats=args.repeats
+            args.log,
+            args.localizer or None,
+            quick=args.quick,
+            repeats=args.repeats,
+            params=parse_params(args.param),
         )
         for row in rows:
             print(json.dumps(row))

@@ -186,6 +186,27 @@ def test_bench_localize_prints_json(log_path, capsys):
     assert row["localizer"] == "dead-reckoning" and row["ms_per_step"] > 0
 
 
+def test_bench_localize_passes_params_to_its_one_localizer(log_path, capsys):
+    args = ["bench", "localize", "--log", str(log_path), "--repeats", "1"]
+    perturbed = [*args, "--localizer", "perturbed-truth"]
+    ates = []
+    for drift in (0.0, 0.5):
+        assert main([*perturbed, "--param", f"drift_xy_per_m={drift}"]) == 0
+        row = json.loads(capsys.readouterr().out.strip().splitlines()[0])
+        assert row["params"] == {"drift_xy_per_m": drift}
+        ates.append(row["ate_rmse_m"])
+    assert ates[1] > ates[0]
+    # checked before the log is read: a bad value, or parameters without one localizer
+    missing = ["bench", "localize", "--log", "no-such.h5", "--repeats", "1"]
+    for bad in (
+        [*missing, "--localizer", "perturbed-truth", "--param", "drift_xy_per_m=-1"],
+        [*missing, "--param", "drift_xy_per_m=0.1"],
+    ):
+        assert main(bad) == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and "no-such.h5" not in err[0]
+
+
 def test_localize_against_reference_tum(log_path, tmp_path, capsys):
     from locmap.trajectory import write_tum
 
