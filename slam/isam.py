@@ -66,6 +66,10 @@ from slam.models3d import DEFAULT_Z_STD_PER_M
 
 __all__ = ["ISAM2Slam", "body_to_world_cov"]
 
+#: The largest ``update_every``: at 200 (40 s of observations waiting) the smoother went
+#: astray on lunar-v2's coverage log (ATE 81 m against 0.016), at 50 it did not (the demo's
+#: and lunar-v2's logs: the same smoothed ATE to 4 digits); why was not found.
+MAX_UPDATE_EVERY = 50
 #: iSAM2's elimination methods (``factorization``).
 FACTORIZATIONS = ("qr", "cholesky")
 
@@ -169,6 +173,19 @@ class ISAM2Slam(Pose3Steps):
     keyframe_revisit_m : float
         With ``keyframe_spacing_m``: a landmark without a factor for this much path makes a
         keyframe when seen again, so that every pass over a landmark ties in.
+    update_every : int
+        3-D mode: hand iSAM2 the observing steps' factors this many at a time (1 to
+        :data:`MAX_UPDATE_EVERY`). The graph is the same, and so is the smoothed trajectory
+        of ``finalize`` (its batch solve: within 5 mm of every step's update on the demo's
+        and lunar-v2's coverage logs at 10 and 50); what changes is the per-step (causal)
+        estimate between two handovers, which is that of a blind step (odometry and
+        attitude, the observations waiting), and so the height variances the map's variance
+        layer gets. iSAM2's cost per update grows with the graph, and this many steps share
+        one: at 10, 0.4x the time per step on those logs (docs/experiments.md, "Batched
+        updates"). Known ids only: a step associated by its innovations (``nn``,
+        ``jcbb``, or ``auto`` without ids) updates at once, as its association needs the
+        joint marginal and the pose of the steps before. 1 (default): every observing step
+        updates.
     factorization : {"qr", "cholesky"} or None
         How iSAM2 eliminates its cliques (GTSAM's ``ISAM2Params.factorization``). Cholesky
         works on the normal equations, whose condition number is the square of the
@@ -204,6 +221,7 @@ class ISAM2Slam(Pose3Steps):
         check_flag("keyframes", p["keyframes"])
         check_number("keyframe_spacing_m", p["keyframe_spacing_m"], low=0.0)
         check_number("keyframe_revisit_m", p["keyframe_revisit_m"], low=0.0, low_open=True)
+        check_count("update_every", p["update_every"], low=1, high=MAX_UPDATE_EVERY)
         f = p["factorization"]
         if f is not None and f not in FACTORIZATIONS:
             raise ConfigError(
@@ -228,6 +246,7 @@ class ISAM2Slam(Pose3Steps):
         keyframes: bool = True,
         keyframe_spacing_m: float = KEYFRAME_SPACING_M,
         keyframe_revisit_m: float = KEYFRAME_REVISIT_M,
+        update_every: int = 1,
     ) -> None:
         self.check_params(
             noise=noise,
@@ -246,7 +265,9 @@ class ISAM2Slam(Pose3Steps):
             keyframes=keyframes,
             keyframe_spacing_m=keyframe_spacing_m,
             keyframe_revisit_m=keyframe_revisit_m,
+            update_every=update_every,
         )
+        self.update_every = int(update_every)
         self.keyframe_spacing_m = float(keyframe_spacing_m)
         self.keyframe_revisit_m = float(keyframe_revisit_m)
         self.factorization = factorization

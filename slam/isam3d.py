@@ -35,7 +35,9 @@ odometry since the keyframe before (its blind steps' relative tilt at the IMU's 
 their attitude factors being gone). Spatial keyframes (``keyframe_spacing_m > 0``, off by
 default) thin the observing steps too: one is a keyframe only after that much path, or at a
 landmark's first sighting or revisit; the others' observations are left out and they are
-blind steps (:meth:`Pose3Steps._is_keyframe`).
+blind steps (:meth:`Pose3Steps._is_keyframe`). With ``update_every = n > 1`` iSAM2 gets the
+observing steps' factors n at a time (the graph and its optimum stay the same; the estimates
+in between are blind steps').
 """
 
 from __future__ import annotations
@@ -174,6 +176,7 @@ class Pose3Steps:
         self._path_m = 0.0
         self._kf_path_m = 0.0
         self._lm_path: dict[int, float] = {}
+        self._n_observing = 0  # observing steps so far (update_every)
 
     def _update3(self, graph, values) -> None:
         """``self._isam.update(graph, values)``; a failed automatic Cholesky goes on with QR.
@@ -315,6 +318,14 @@ class Pose3Steps:
                         x_k, L(j), g.Unit3(p_base[i]), ranges[i], covariance(covs[i])
                     )
                 )
+        self._n_observing += 1
+        if k > 0 and self._n_observing % self.update_every and not self._unknown(ids):
+            # update_every: the step's factors wait for the next handover; its estimate is
+            # the blind step's (the odometry and the attitude, not the observations)
+            self._pending_graph.push_back(graph)
+            self._pending_values.insert(values)
+            est, cov6 = self._blind_update(pose, b_up)
+            return self._estimate(k, step, rp, R_rp, est, cov6)
         if self._pending_values.size():
             self._pending_graph.push_back(graph)
             self._pending_values.insert(values)
@@ -392,12 +403,15 @@ class Pose3Steps:
         An unknown association needs the joint marginal with ``X(k-1)``: the waiting steps are
         handed to iSAM2 first.
         """
-        unknown = self.association in ("nn", "jcbb") or (
-            self.association == "auto" and np.any(ids < 0)
-        )
-        if unknown:
+        if self._unknown(ids):
             self._flush()
         return self._assign3(z, ids, pose, k, step)
+
+    def _unknown(self, ids: np.ndarray) -> bool:
+        """Whether the step's observations are associated by their innovations (no ids)."""
+        return self.association in ("nn", "jcbb") or (
+            self.association == "auto" and bool(np.any(ids < 0))
+        )
 
     def _is_keyframe(self, assign: np.ndarray) -> bool:
         """Whether an observing step's observations enter the smoother (spatial keyframes).

@@ -1,0 +1,88 @@
+"""iSAM2's batched updates (``update_every``): the same graph and optimum, consistent estimates."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from locmap.errors import ConfigError
+from locmap.geometry import yaw_from_quat
+from locmap.localization import initial_estimate, iter_steps, run_localizer
+from locmap.metrics import ate, chi2_bounds, nees
+from slam.evaluate import landmark_errors
+from slam.isam import ISAM2Slam
+from slam.scenarios3d import terrain_loop_log
+
+
+def _factor_keys(loc) -> list[tuple]:
+    graph = loc._isam.getFactorsUnsafe()
+    return sorted(tuple(graph.at(i).keys()) for i in range(graph.size()) if graph.exists(i))
+
+
+@pytest.mark.parametrize("n", [5, 50])
+def test_batched_updates_keep_the_graph_and_its_optimum(n):
+    """The same factors on the same variables, and finalize's batch solve lands on the same
+    trajectory (measured within 2e-6 m); the per-step estimates between handovers are blind
+    steps', so they differ, and the handover steps' are iSAM2's again."""
+    log = terrain_loop_log(3, n_steps=300)
+    every = ISAM2Slam(noise=log.noise)
+    batched = ISAM2Slam(noise=log.noise, update_every=n)
+    ta, _ = run_localizer(log, every)
+    tb, _ = run_localizer(log, batched)
+    assert _factor_keys(batched) == _factor_keys(every)
+    np.testing.assert_allclose(tb.xyz, ta.xyz, rtol=0, atol=2e-5)
+    ca, cb = every.causal_trajectory(), batched.causal_trajectory()
+    assert np.abs(cb.xyz - ca.xyz).max() > 1e-4
+    truth = log.truth_trajectory()
+    assert ate(cb, truth).rmse < 2 * ate(ca, truth).rmse + 0.01
+
+
+def test_one_at_a_time_is_the_default_to_the_byte():
+    log = terrain_loop_log(5, n_steps=150)
+    runs = []
+    for params in ({}, {"update_every": 1}):
+        loc = ISAM2Slam(noise=log.noise, **params)
+        traj, covs = run_localizer(log, loc)
+        runs.append((traj.xyz.tobytes(), covs.tobytes(), loc.causal_trajectory().xyz.tobytes()))
+    assert runs[0] == runs[1]
+
+
+def test_batched_pose_nees_over_10_runs_lies_in_chi2_bounds():
+    """Between handovers the estimate leaves the waiting observations out: less information,
+    none counted twice, so the causal 4-DoF estimates stay consistent."""
+    runs, n_steps = 10, 300
+    per_run = np.zeros((runs, n_steps - 1))
+    for r, seed in enumerate(range(100, 100 + runs)):
+        log = terrain_loop_log(seed, n_steps=n_steps)
+        loc = ISAM2Slam(noise=log.noise, update_every=10)
+        loc.reset(initial_estimate(log))
+        est, covs = [], []
+        for st in iter_steps(log):
+            e = loc.step(st)
+            est.append([e.x, e.y, e.z, e.yaw])
+            covs.append(loc.pose_cov4)
+        truth = np.column_stack([log.truth_xyz, yaw_from_quat(log.truth_quat_xyzw)])
+        per_run[r] = nees(np.array(est)[1:] - truth[1:], np.array(covs)[1:], angle_indices=(3,))
+    per_step = per_run.mean(axis=0)
+    lo, hi = chi2_bounds(4, runs)
+    assert lo <= per_step.mean() <= hi
+    assert np.mean((per_step >= lo) & (per_step <= hi)) >= 0.8
+
+
+def test_an_unknown_association_updates_at_every_step():
+    """A step associated by its innovations needs the smoother's pose of the step before, so
+    it is never batched: the same bytes as one at a time, and the same map."""
+    log = terrain_loop_log(9, n_steps=300, known_association=False)
+    out = []
+    for n in (1, 10):
+        loc = ISAM2Slam(noise=log.noise, association="nn", update_every=n)
+        traj, covs = run_localizer(log, loc)
+        m = landmark_errors(loc.landmark_map()[0][:, :2], log.world_landmarks[:, :2])
+        out.append((traj.xyz.tobytes(), covs.tobytes(), m.n_estimated, m.n_spurious))
+    assert out[1] == out[0] and out[0][3] == 0
+
+
+@pytest.mark.parametrize("value", [0, 51, 2.5, True, "10"])
+def test_bad_update_every_is_a_config_error(value):
+    with pytest.raises(ConfigError, match="update_every"):
+        ISAM2Slam(update_every=value)
