@@ -66,10 +66,9 @@ from slam.models3d import DEFAULT_Z_STD_PER_M
 
 __all__ = ["ISAM2Slam", "body_to_world_cov"]
 
-#: The largest ``update_every``: at 200 (40 s of observations waiting) the smoother went
-#: astray on lunar-v2's coverage log (ATE 81 m against 0.016), at 50 it did not (the demo's
-#: and lunar-v2's logs: the same smoothed ATE to 4 digits); why was not found.
-MAX_UPDATE_EVERY = 50
+#: The largest ``update_every``, the largest measured (40 s of observations waiting on
+#: lunar-v2's coverage log, at 5 Hz): the same smoothed path within 5 mm.
+MAX_UPDATE_EVERY = 200
 #: iSAM2's elimination methods (``factorization``).
 FACTORIZATIONS = ("qr", "cholesky")
 
@@ -177,15 +176,18 @@ class ISAM2Slam(Pose3Steps):
         3-D mode: hand iSAM2 the observing steps' factors this many at a time (1 to
         :data:`MAX_UPDATE_EVERY`). The graph is the same, and so is the smoothed trajectory
         of ``finalize`` (its batch solve: within 5 mm of every step's update on the demo's
-        and lunar-v2's coverage logs at 10 and 50); what changes is the per-step (causal)
+        and lunar-v2's coverage logs at 10, 50 and 200); what changes is the per-step (causal)
         estimate between two handovers, which is that of a blind step (odometry and
         attitude, the observations waiting), and so the height variances the map's variance
         layer gets. iSAM2's cost per update grows with the graph, and this many steps share
-        one: at 10, 0.4x the time per step on those logs (docs/experiments.md, "Batched
-        updates"). Known ids only: a step associated by its innovations (``nn``,
-        ``jcbb``, or ``auto`` without ids) updates at once, as its association needs the
-        joint marginal and the pose of the steps before. 1 (default): every observing step
-        updates.
+        one: at 50, 0.24-0.32x the time per step on those logs, and nearly flat in their
+        length (docs/experiments.md, "Batched updates"). iSAM2's relinearisation check then
+        comes every ``relinearize_skip // n`` updates (at least every one), about as often
+        per step as without batches. Known ids
+        only: a step associated by its innovations (``nn``, ``jcbb``, or ``auto`` without
+        ids) updates at once, as its association needs the joint marginal and the pose of
+        the steps before (``auto`` still scales the check). 1 (default): every observing
+        step updates.
     factorization : {"qr", "cholesky"} or None
         How iSAM2 eliminates its cliques (GTSAM's ``ISAM2Params.factorization``). Cholesky
         works on the normal equations, whose condition number is the square of the
@@ -310,6 +312,7 @@ class ISAM2Slam(Pose3Steps):
         import gtsam
 
         self._g = gtsam
+        self._mode: str | None = None  # "planar" or "3d", set by the first step
         self._isam = self._new_isam()
         #: 3-D mode, ``factorization=None``: the step whose Cholesky update failed and from
         #: which the smoother went on with QR (None: it did not)
@@ -328,7 +331,6 @@ class ISAM2Slam(Pose3Steps):
         self._r_noise = gtsam.noiseModel.Diagonal.Sigmas(
             np.array([self.noise.landmark_bearing_rad, self.noise.landmark_range_m])
         )
-        self._mode: str | None = None  # "planar" or "3d", set by the first step
         self._cov4 = None
         #: 3-D mode: observing steps whose observations were left out (keyframe_spacing_m)
         self.spaced_out_steps = 0
@@ -338,7 +340,14 @@ class ISAM2Slam(Pose3Steps):
         gtsam = self._g
         params = gtsam.ISAM2Params()
         params.setRelinearizeThreshold(self.relinearize_threshold)
-        params.relinearizeSkip = self.relinearize_skip
+        skip = self.relinearize_skip
+        batched = self.update_every > 1 and self.association not in ("nn", "jcbb")
+        if batched and getattr(self, "_mode", None) == "3d":
+            # relinearizeSkip counts updates; one update per update_every observing steps
+            # would check rarely, and a smoother left on old linearisation points went astray
+            # at 200 (lunar-v2's seed-1 log: ATE 81 m against 0.017 with a check per update)
+            skip = max(1, self.relinearize_skip // self.update_every)
+        params.relinearizeSkip = skip
         f = factorization or self.factorization or "cholesky"
         params.setFactorization(f.upper())
         return gtsam.ISAM2(params)

@@ -150,6 +150,8 @@ class Pose3Steps:
                 f"(got {self.noise.landmark_elevation_rad})"
             )
         g = self._g
+        if self.update_every > 1:  # relinearisation checks scaled to the batches (_new_isam)
+            self._isam = self._new_isam()
         self._att_noise = g.noiseModel.Isotropic.Sigma(2, max(self.noise.imu_rp_rad, _FLOOR))
         self._up = g.Unit3(_E_Z)
         # the 2-dof gates as 3-dof quantiles of the same probabilities (slam.ekf3d)

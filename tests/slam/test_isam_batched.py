@@ -9,6 +9,7 @@ from locmap.errors import ConfigError
 from locmap.geometry import yaw_from_quat
 from locmap.localization import initial_estimate, iter_steps, run_localizer
 from locmap.metrics import ate, chi2_bounds, nees
+from locmap.testing import make_synthetic_log
 from slam.evaluate import landmark_errors
 from slam.isam import ISAM2Slam
 from slam.scenarios3d import terrain_loop_log
@@ -82,7 +83,20 @@ def test_an_unknown_association_updates_at_every_step():
     assert out[1] == out[0] and out[0][3] == 0
 
 
-@pytest.mark.parametrize("value", [0, 51, 2.5, True, "10"])
+def test_relinearisation_checks_follow_the_batches():
+    """iSAM2 counts its relinearisation skip in updates: with n observing steps an update the
+    check comes every skip // n updates (at least every one), so about as often per step."""
+    log = terrain_loop_log(2, n_steps=30)
+    for n, skip, expected in ((1, 10, 10), (5, 10, 2), (50, 10, 1), (4, 1, 1)):
+        loc = ISAM2Slam(noise=log.noise, update_every=n, relinearize_skip=skip)
+        run_localizer(log, loc)
+        assert loc._isam.params().relinearizeSkip == expected
+    planar = ISAM2Slam(update_every=5)  # planar mode batches nothing: iSAM2's own skip
+    planar.step(next(iter_steps(make_synthetic_log(seed=0, n_steps=5))))
+    assert planar._isam.params().relinearizeSkip == 10
+
+
+@pytest.mark.parametrize("value", [0, 201, 2.5, True, "10"])
 def test_bad_update_every_is_a_config_error(value):
     with pytest.raises(ConfigError, match="update_every"):
         ISAM2Slam(update_every=value)
