@@ -502,6 +502,50 @@ def bench_isam2(
     return rows
 
 
+def bench_isam2_growth(
+    *,
+    seed: int = 0,
+    n_steps: int = 4000,
+    n_landmarks: int = 100,
+    update_every=(1, 50),
+) -> list[dict]:
+    """iSAM2's cost per step along a long 3-D loop log, one update per step against batches.
+
+    One :func:`slam.scenarios3d.terrain_loop_log`, each ``update_every`` in turn
+    (``ISAM2Slam(update_every=n)``). A row: the mean ms per step, that of the log's first and
+    last tenth and their ratio (``growth``: 1 is flat), ``ratio_to_first``, its mean over the
+    first ``update_every``'s of the same run, and the smoothed ATE (the same graph: equal to
+    a few mm).
+    """
+    from locmap.metrics import ate
+    from slam.isam import ISAM2Slam
+    from slam.scenarios3d import terrain_loop_log
+
+    log = terrain_loop_log(seed, n_steps=n_steps, n_landmarks=n_landmarks)
+    rows: list[dict] = []
+    tenth = max(1, n_steps // 10)
+    for n in update_every:
+        loc = ISAM2Slam(noise=log.noise, update_every=n)
+        traj, _, _, times, _ = run_steps(log, loc, seed)
+        ms = 1e3 * times
+        first, last = float(ms[:tenth].mean()), float(ms[-tenth:].mean())
+        rows.append(
+            {
+                "bench": "isam2_growth",
+                "update_every": int(n),
+                "steps": n_steps,
+                "landmarks": n_landmarks,
+                "ms_per_step": float(ms.mean()),
+                "first_tenth_ms": first,
+                "last_tenth_ms": last,
+                "growth": last / first,
+                "ratio_to_first": float(ms.mean()) / rows[0]["ms_per_step"] if rows else 1.0,
+                "ate_m": ate(traj, log.truth_trajectory()).rmse,
+            }
+        )
+    return rows
+
+
 def bench_slam(
     *,
     quick: bool = False,
@@ -520,8 +564,8 @@ def bench_slam(
         Small sizes (a smoke test, not the reported figures): at most 2 Monte Carlo runs of
         each default scenario with known association (dead reckoning, EKF-SLAM, iSAM2), 10
         and 50 EKF landmarks, 20 FastSLAM particles and landmarks, 60-step iSAM2 logs
-        (planar and 3-D, one run each); the 3-D EKF row at K = 500 as in the full run (its
-        target, 2 ms per update, is at that size; about 3 s).
+        (planar and 3-D, one run each) and a 200-step growth log; the 3-D EKF row at K = 500
+        as in the full run (its target, 2 ms per update, is at that size; about 3 s).
     what : sequence of str, optional
         Groups of :data:`GROUPS` (all by default).
     runs : int
@@ -537,7 +581,8 @@ def bench_slam(
     Returns
     -------
     list of dict
-        ``slam_log`` (with ``log``), ``isam2_steps``, ``ekf_scaling``, ``ekf3d_step``,
+        ``slam_log`` (with ``log``), ``isam2_steps``, ``isam2_growth``, ``ekf_scaling``,
+        ``ekf3d_step``,
         ``ekf_large_log``, ``fastslam_scaling`` and ``slam_accuracy`` rows, in that order.
 
     Raises
@@ -563,6 +608,7 @@ def bench_slam(
     if quick:
         if "isam2" in what:
             rows += bench_isam2(seed=seed, n_steps=60, n_landmarks=20, repeats=1)
+            rows += bench_isam2_growth(seed=seed, n_steps=200, n_landmarks=20, update_every=(1, 10))
         if "ekf" in what:
             rows += bench_ekf_scaling((10, 50), seed=seed)
             rows += bench_ekf3d_step((500,), seed=seed)
@@ -578,6 +624,7 @@ def bench_slam(
     else:
         if "isam2" in what:
             rows += bench_isam2(seed=seed)
+            rows += bench_isam2_growth(seed=seed)
         if "ekf" in what:
             rows += bench_ekf_scaling(seed=seed)
             rows += bench_ekf3d_step(seed=seed)

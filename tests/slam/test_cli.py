@@ -12,7 +12,7 @@ def test_bench_slam_quick_prints_json_lines_and_tables(capsys):
     out = capsys.readouterr().out
     rows = [json.loads(line) for line in out.splitlines() if line.startswith("{")]
     kinds = {r["bench"] for r in rows}
-    assert kinds == {"ekf_scaling", "ekf3d_step", "isam2_steps"}
+    assert kinds == {"ekf_scaling", "ekf3d_step", "isam2_steps", "isam2_growth"}
     ekf = [r for r in rows if r["bench"] == "ekf_scaling"]
     assert [r["landmarks"] for r in ekf] == [10, 50]
     assert all(r["update_ms"] > 0 and r["filterpy_update_ms"] > 0 for r in ekf)
@@ -27,6 +27,12 @@ def test_bench_slam_quick_prints_json_lines_and_tables(capsys):
     for a in ("known", "nn"):
         r3, r2 = isam[("3d", a)], isam[("planar", a)]
         assert r3["ratio_to_planar"] == r3["median_cpu_ms"] / r2["median_cpu_ms"]
+    # batched updates: the same graph, so the same smoothed path to a few mm
+    one, ten = (r for r in rows if r["bench"] == "isam2_growth")
+    assert (one["update_every"], ten["update_every"]) == (1, 10)
+    assert one["ratio_to_first"] == 1.0 and ten["ratio_to_first"] > 0
+    assert ten["growth"] == ten["last_tenth_ms"] / ten["first_tenth_ms"]
+    assert abs(ten["ate_m"] - one["ate_m"]) < 5e-3
 
 
 def test_bench_slam_on_a_log_file(tmp_path, capsys):
