@@ -10,7 +10,6 @@ import numpy as np
 import pytest
 
 from locmap.errors import ConfigError, InputError
-from locmap.geometry import yaw_from_quat
 from locmap.localization import (
     LogStep,
     initial_estimate,
@@ -19,7 +18,7 @@ from locmap.localization import (
     run_localizer,
     run_localizer_full,
 )
-from locmap.metrics import ate, chi2_bounds, nees
+from locmap.metrics import ate
 from locmap.sensorlog import SensorNoise, read_sensorlog
 from locmap.testing import check_localizer
 from slam.evaluate import landmark_errors
@@ -36,6 +35,8 @@ from slam.isam3d import (
 )
 from slam.models3d import measurement_cov3, motion_model3, observation_model3
 from slam.scenarios3d import terrain_loop_log
+
+from ._isam_nees import assert_in_chi2_bounds, causal_pose_nees, every_4th_step_observes
 
 X, L = gtsam.symbol_shorthand.X, gtsam.symbol_shorthand.L
 
@@ -184,7 +185,7 @@ def test_prior_cov6_gives_its_xyz_yaw_block_back():
 def test_check_localizer_on_a_3d_log(sparse):
     log = terrain_loop_log(1, n_steps=120)
     if sparse:  # steps without observations: folded into the next observing one
-        log = _every_4th_step_observes(log)
+        log = every_4th_step_observes(log)
     assert check_localizer("isam2", log)["ate_m"] < 0.05
 
 
@@ -216,44 +217,15 @@ def test_noiseless_run_over_relief_converges_to_truth(association):
         np.testing.assert_allclose(lm, log.world_landmarks[ids], atol=5e-3)
 
 
-def _run_nees(seeds, n_steps: int, thin: bool = False) -> np.ndarray:
-    """Per-run, per-step 4-DoF NEES of the causal (per-step) estimates (``thin``: landmarks
-    observed at every 4th step only)."""
-    out = np.zeros((len(seeds), n_steps - 1))
-    for r, seed in enumerate(seeds):
-        log = terrain_loop_log(seed, n_steps=n_steps)
-        if thin:
-            log = _every_4th_step_observes(log)
-        loc = ISAM2Slam(noise=log.noise)
-        loc.reset(initial_estimate(log))
-        est, covs = [], []
-        for st in iter_steps(log):
-            e = loc.step(st)
-            est.append([e.x, e.y, e.z, e.yaw])
-            covs.append(loc.pose_cov4)
-        truth = np.column_stack([log.truth_xyz, yaw_from_quat(log.truth_quat_xyzw)])
-        err = np.array(est)[1:] - truth[1:]
-        out[r] = nees(err, np.array(covs)[1:], angle_indices=(3,))
-    return out
-
-
 def test_pose_nees_over_10_runs_lies_in_chi2_bounds():
-    runs = 10
-    per_step = _run_nees(range(100, 100 + runs), 300).mean(axis=0)
-    lo, hi = chi2_bounds(4, runs)
-    assert lo <= per_step.mean() <= hi
-    assert np.mean((per_step >= lo) & (per_step <= hi)) >= 0.85
+    assert_in_chi2_bounds(causal_pose_nees(range(100, 110), 300), 0.85)
 
 
 @pytest.mark.slow
 def test_pose_nees_over_50_runs_lies_in_chi2_bounds():
-    runs = 50
-    per_step = _run_nees(range(100, 100 + runs), 300).mean(axis=0)
-    lo, hi = chi2_bounds(4, runs)
-    assert lo <= per_step.mean() <= hi
     # the NEES of one run is correlated over its steps, so the fraction inside spreads more
     # than a binomial one would: 0.71 for seeds 100-149, 0.96 for seeds 1000-1049
-    assert np.mean((per_step >= lo) & (per_step <= hi)) >= 0.6
+    assert_in_chi2_bounds(causal_pose_nees(range(100, 150), 300), 0.6)
 
 
 def test_estimates_carry_the_full_pose_height_and_its_variance():
@@ -359,19 +331,6 @@ def test_bad_root_marginal_is_a_config_error():
         make_localizer("isam2", root_marginal="sometimes")
 
 
-def _every_4th_step_observes(log):
-    """The log with landmark observations on every 4th step only (as a 20 Hz coverage log
-    whose landmark sensor runs at 5 Hz)."""
-    from locmap.sensorlog import LandmarkObservations
-
-    lm = log.landmarks
-    k = lm.step % 4 == 0
-    log.landmarks = LandmarkObservations(
-        lm.step[k], lm.range_m[k], lm.bearing_rad[k], lm.id[k], lm.elevation_rad[k]
-    )
-    return log
-
-
 def test_attitude_factor_jacobian_of_the_blind_step_update():
     """The EKF step of a blind pose linearizes the attitude factor as e = B^T R b with
     de/domega = -B^T R [b]x: checked against GTSAM's own factor by finite differences."""
@@ -418,7 +377,7 @@ def test_folded_blind_steps_give_the_same_estimates():
     estimates (an EKF step from the previous one) and the observing steps' agree with iSAM2
     updated at every step to iSAM2's own linearization tolerance, and the smoothed
     trajectories are the same."""
-    log = _every_4th_step_observes(terrain_loop_log(3, n_steps=300))
+    log = every_4th_step_observes(terrain_loop_log(3, n_steps=300))
     a, b, ta, tb = _against_every_step(log, 0.02, keyframes=False)
     np.testing.assert_allclose(ta.xyz, tb.xyz, atol=1e-5)
     # every step is in the graph that finalize solved
@@ -431,7 +390,7 @@ def test_keyframes_leave_blind_steps_out_of_the_graph(seed):
     estimates stay within a few mm of iSAM2 updated at every step (the blind steps'
     attitudes enter through their IMU tilt in the composed odometry, not as factors), and
     finalize puts each keyframe where the smoother has it and the blind steps between."""
-    log = _every_4th_step_observes(terrain_loop_log(seed, n_steps=300))
+    log = every_4th_step_observes(terrain_loop_log(seed, n_steps=300))
     # covariances: measured 9-10 % of the largest entry (the composed odometry is looser)
     a, _, ta, tb = _against_every_step(log, 0.15)
     np.testing.assert_allclose(ta.xyz, tb.xyz, atol=5e-3)  # measured 0.9-3.0 mm
@@ -453,11 +412,7 @@ def test_keyframes_leave_blind_steps_out_of_the_graph(seed):
 def test_keyframe_pose_nees_over_10_runs_lies_in_chi2_bounds():
     """The causal estimates with keyframes on logs observing at every 4th step: consistent
     (measured: mean 3.45, 90 % of the steps inside; 3.49 and 93 % without keyframes)."""
-    runs = 10
-    per_step = _run_nees(range(100, 100 + runs), 300, thin=True).mean(axis=0)
-    lo, hi = chi2_bounds(4, runs)
-    assert lo <= per_step.mean() <= hi
-    assert np.mean((per_step >= lo) & (per_step <= hi)) >= 0.8
+    assert_in_chi2_bounds(causal_pose_nees(range(100, 110), 300, thin=True), 0.8)
 
 
 def test_folded_run_with_unknown_association_and_no_final_batch():
@@ -465,7 +420,7 @@ def test_folded_run_with_unknown_association_and_no_final_batch():
     marginal of ``X(k-1)``: the same map and trajectory as without folding."""
     out = []
     for fold in (True, False):
-        log = _every_4th_step_observes(terrain_loop_log(9, n_steps=300, known_association=False))
+        log = every_4th_step_observes(terrain_loop_log(9, n_steps=300, known_association=False))
         loc = ISAM2Slam(noise=log.noise, association="nn", final_batch=False, fold_blind_steps=fold)
         traj, _ = run_localizer(log, loc)
         m = landmark_errors(loc.landmark_map()[0][:, :2], log.world_landmarks[:, :2])

@@ -6,13 +6,14 @@ import numpy as np
 import pytest
 
 from locmap.errors import ConfigError
-from locmap.geometry import yaw_from_quat
-from locmap.localization import initial_estimate, iter_steps, run_localizer
-from locmap.metrics import ate, chi2_bounds, nees
+from locmap.localization import iter_steps, run_localizer
+from locmap.metrics import ate
 from locmap.testing import make_synthetic_log
 from slam.evaluate import landmark_errors
 from slam.isam import ISAM2Slam
 from slam.scenarios3d import terrain_loop_log
+
+from ._isam_nees import assert_in_chi2_bounds, causal_pose_nees
 
 
 def _factor_keys(loc) -> list[tuple]:
@@ -51,23 +52,7 @@ def test_one_at_a_time_is_the_default_to_the_byte():
 def test_batched_pose_nees_over_10_runs_lies_in_chi2_bounds():
     """Between handovers the estimate leaves the waiting observations out: less information,
     none counted twice, so the causal 4-DoF estimates stay consistent."""
-    runs, n_steps = 10, 300
-    per_run = np.zeros((runs, n_steps - 1))
-    for r, seed in enumerate(range(100, 100 + runs)):
-        log = terrain_loop_log(seed, n_steps=n_steps)
-        loc = ISAM2Slam(noise=log.noise, update_every=10)
-        loc.reset(initial_estimate(log))
-        est, covs = [], []
-        for st in iter_steps(log):
-            e = loc.step(st)
-            est.append([e.x, e.y, e.z, e.yaw])
-            covs.append(loc.pose_cov4)
-        truth = np.column_stack([log.truth_xyz, yaw_from_quat(log.truth_quat_xyzw)])
-        per_run[r] = nees(np.array(est)[1:] - truth[1:], np.array(covs)[1:], angle_indices=(3,))
-    per_step = per_run.mean(axis=0)
-    lo, hi = chi2_bounds(4, runs)
-    assert lo <= per_step.mean() <= hi
-    assert np.mean((per_step >= lo) & (per_step <= hi)) >= 0.8
+    assert_in_chi2_bounds(causal_pose_nees(range(100, 110), 300, update_every=10), 0.8)
 
 
 def test_an_unknown_association_updates_at_every_step():

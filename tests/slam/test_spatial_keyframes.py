@@ -9,12 +9,13 @@ import numpy as np
 import pytest
 
 from locmap.errors import ConfigError
-from locmap.geometry import yaw_from_quat
-from locmap.localization import initial_estimate, iter_steps, run_localizer, run_localizer_full
-from locmap.metrics import ate, chi2_bounds, nees
+from locmap.localization import iter_steps, run_localizer, run_localizer_full
+from locmap.metrics import ate
 from slam.evaluate import landmark_errors
 from slam.isam import ISAM2Slam
 from slam.scenarios3d import terrain_loop_log
+
+from ._isam_nees import assert_in_chi2_bounds, causal_pose_nees
 
 X = gtsam.symbol_shorthand.X
 
@@ -98,24 +99,12 @@ def test_spatial_keyframes_with_unknown_association():
 def test_spatial_keyframe_pose_nees_over_10_runs_lies_in_chi2_bounds():
     """Left-out observations are information not used, none counted twice: the causal
     4-DoF estimates stay consistent."""
-    runs, n_steps = 10, 300
-    per_run = np.zeros((runs, n_steps - 1))
-    for r, seed in enumerate(range(100, 100 + runs)):
-        log = terrain_loop_log(seed, n_steps=n_steps)
-        loc = ISAM2Slam(noise=log.noise, keyframe_spacing_m=0.3)
-        loc.reset(initial_estimate(log))
-        est, covs = [], []
-        for st in iter_steps(log):
-            e = loc.step(st)
-            est.append([e.x, e.y, e.z, e.yaw])
-            covs.append(loc.pose_cov4)
+
+    def spaced_out(loc):
         assert loc.spaced_out_steps > 100
-        truth = np.column_stack([log.truth_xyz, yaw_from_quat(log.truth_quat_xyzw)])
-        per_run[r] = nees(np.array(est)[1:] - truth[1:], np.array(covs)[1:], angle_indices=(3,))
-    per_step = per_run.mean(axis=0)
-    lo, hi = chi2_bounds(4, runs)
-    assert lo <= per_step.mean() <= hi
-    assert np.mean((per_step >= lo) & (per_step <= hi)) >= 0.8
+
+    per_run = causal_pose_nees(range(100, 110), 300, check=spaced_out, keyframe_spacing_m=0.3)
+    assert_in_chi2_bounds(per_run, 0.8)
 
 
 @pytest.mark.parametrize(
