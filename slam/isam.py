@@ -183,11 +183,10 @@ class ISAM2Slam(Pose3Steps):
         one: at 50, 0.24-0.32x the time per step on those logs, and nearly flat in their
         length (docs/experiments.md, "Batched updates"). iSAM2's relinearisation check then
         comes every ``relinearize_skip // n`` updates (at least every one), about as often
-        per step as without batches. Known ids
-        only: a step associated by its innovations (``nn``, ``jcbb``, or ``auto`` without
-        ids) updates at once, as its association needs the joint marginal and the pose of
-        the steps before (``auto`` still scales the check). 1 (default): every observing
-        step updates.
+        per step as without batches. Known ids only: a step associated by its innovations
+        (``nn``, ``jcbb``, or ``auto`` without ids) updates at once, as its association
+        needs the joint marginal and the pose of the steps before (``auto`` still scales
+        the check). 1 (default): every observing step updates.
     factorization : {"qr", "cholesky"} or None
         How iSAM2 eliminates its cliques (GTSAM's ``ISAM2Params.factorization``). Cholesky
         works on the normal equations, whose condition number is the square of the
