@@ -39,7 +39,8 @@ class LocalizerSpec:
     name : str
         Registered localizer name (``locmap localizers``).
     params : dict
-        Its parameters.
+        Its parameters, as the TOML gives them (an integer stays an integer: a localizer may
+        ask for one, as iSAM2's ``update_every`` does).
     family : str
         Line of the accuracy-vs-ATE plots; empty = derived from ``name``
         (:func:`localizer_family`).
@@ -47,7 +48,9 @@ class LocalizerSpec:
 
     label: str
     name: str
-    params: dict[str, float | int | str | bool] = field(default_factory=dict)
+    # int before float: the union takes the first type that fits, and float would turn 50
+    # into 50.0 (which check_count refuses)
+    params: dict[str, int | float | str | bool] = field(default_factory=dict)
     family: str = ""
 
     def family_name(self) -> str:

@@ -100,6 +100,26 @@ def test_localizer_parameters_are_checked_when_the_study_resolves(params, match)
         resolve_study(cfg)
 
 
+def test_integer_localizer_parameters_stay_integers_through_the_toml(tmp_path):
+    """A study TOML's ``params`` keep their TOML types: an integer is not turned into a float
+    that a localizer asking for an integer would refuse (as it did before stop 34)."""
+    from locmap.config import load_config
+
+    path = tmp_path / "ints.toml"
+    path.write_text(
+        TINY_TOML.replace("localizers = []\n", "")
+        + '[[localizers]]\nlabel = "knn"\nname = "rssi-knn"\nparams = { n_neighbors = 3 }\n'
+        + '[[localizers]]\nlabel = "isam2"\nname = "isam2"\n'
+        + "params = { update_every = 50, z_std_per_m = 0.32, final_batch = true }\n"
+    )
+    cfg = load_config(path, StudyConfig)
+    knn, isam = cfg.localizers
+    assert knn.params == {"n_neighbors": 3} and type(knn.params["n_neighbors"]) is int
+    assert type(isam.params["update_every"]) is int
+    assert type(isam.params["z_std_per_m"]) is float and isam.params["final_batch"] is True
+    resolve_study(cfg)  # both localizers accept their integers
+
+
 def test_study_config_built_in_python_is_checked_too():
     for change, match in (
         ({"seeds": (True,)}, r"seeds\[0\]: expected an integer seed"),
