@@ -349,7 +349,12 @@ def bench_localize(
         One ``localize`` row per localizer: ``ms_per_step``, ``ate_rmse_m``.
     """
     from locmap.errors import ConfigError
-    from locmap.localization import LOCALIZERS, available_localizers, make_localizer, run_localizer
+    from locmap.localization import (
+        available_localizers,
+        check_localizer_params,
+        make_localizer,
+        run_localizer,
+    )
     from locmap.metrics import ate
     from locmap.outputs import check_seed
     from locmap.sensorlog import SensorLog, read_sensorlog
@@ -363,9 +368,7 @@ def bench_localize(
     if params:
         if not names or len(names) != 1:
             raise ConfigError("params: name exactly one localizer to pass parameters to")
-        check = getattr(LOCALIZERS.get(names[0]), "check_params", None)
-        if check is not None:
-            check(**params)
+        check_localizer_params(names[0], params)
     if log is None:
         from locmap.testing import make_synthetic_log
 

@@ -34,6 +34,7 @@ __all__ = [
     "LogStep",
     "PoseEstimate",
     "available_localizers",
+    "check_localizer_params",
     "initial_estimate",
     "iter_steps",
     "localizer_algorithm_version",
@@ -326,6 +327,18 @@ def localizer_algorithm_version(name: str) -> int:
             f"localizer {name!r}: algorithm_version must be an integer >= 1, got {version!r}"
         )
     return version
+
+
+def check_localizer_params(name: str, params: dict) -> None:
+    """Check a registered localizer's parameters without building it.
+
+    A factory may carry ``check_params(**params)``: it raises ConfigError for a value it
+    would refuse, so that a bad value fails before any file is read or any work is done.
+    Factories without one are not checked here (``make_localizer`` still is).
+    """
+    check = getattr(_factory(name), "check_params", None)
+    if check is not None:
+        check(**params)
 
 
 def _factory(name: str) -> Callable[..., Localizer]:

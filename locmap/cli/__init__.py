@@ -82,7 +82,7 @@ def _cmd_localizers(args: argparse.Namespace) -> int:
 
 def _cmd_localize(args: argparse.Namespace) -> int:
     from locmap.config import parse_params
-    from locmap.localization import LOCALIZERS, make_localizer, run_localizer
+    from locmap.localization import check_localizer_params, make_localizer, run_localizer
     from locmap.metrics import ate
     from locmap.outputs import StagedOutputs, check_output_file
     from locmap.sensorlog import read_sensorlog
@@ -94,9 +94,7 @@ def _cmd_localize(args: argparse.Namespace) -> int:
         check_output_file(args.cov_out, option="--cov-out", inputs={**inputs, "--out": args.out})
     params = parse_params(args.param)
     # the localizer and its parameters before any file is read (an unknown name, a bad value)
-    check = getattr(LOCALIZERS.get(args.localizer), "check_params", None)
-    if check is not None:
-        check(**params)
+    check_localizer_params(args.localizer, params)
     log = read_sensorlog(args.log, frames=False)
     # read the reference before any work, so that a bad file fails fast and writes nothing
     reference = read_tum(args.reference) if args.reference else log.truth_trajectory()

@@ -488,16 +488,12 @@ def _check_numbers(config: StudyConfig) -> None:
 def _check_localizer_params(i: int, spec: LocalizerSpec) -> None:
     """The values of a localizer's parameters, where its factory can check them up front.
 
-    A factory may carry ``check_params(**params)`` (the ``rssi-*`` factories do): it raises
-    ConfigError for a value it would refuse, without building anything, so that a bad value
-    fails now and not after the trials and the exploration.
+    :func:`locmap.localization.check_localizer_params`, so that a bad value fails now and
+    not after the trials and the exploration.
     """
-    from locmap.localization import LOCALIZERS
+    from locmap.localization import check_localizer_params
 
-    check = getattr(LOCALIZERS.get(spec.name), "check_params", None)
-    if check is None:
-        return
     try:
-        check(**spec.params)
+        check_localizer_params(spec.name, spec.params)
     except ConfigError as exc:
         raise ConfigError(f"localizers[{i}].params: {exc}") from None
