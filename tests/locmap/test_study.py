@@ -413,6 +413,9 @@ def test_shipped_study_configs_resolve(name):
         assert names.count("perturbed-truth") >= 5
         assert {"ground-truth", "dead-reckoning", "ekf-slam", "fastslam2", "isam2"} <= set(names)
         assert sum(n.startswith("rssi-") for n in names) >= 2
+        # iSAM2 batched on the 97k-step coverage logs; an integer through the TOML
+        (isam,) = [s for s in cfg.localizers if s.name == "isam2"]
+        assert isam.params["update_every"] == 50 and type(isam.params["update_every"]) is int
     if name == "study-terrain-height":
         # issue 19's comparison: the demo's exploration and map, the localizers that cannot
         # observe z, no nets; terrain-relative height on by default ("auto")
