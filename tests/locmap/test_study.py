@@ -561,6 +561,20 @@ def test_dask_local_cluster_runs_the_chains(tiny, tmp_path):
     assert res.rows == [r for r in first.rows if r["localizer"] == "small"]
 
 
+def test_model_stage_key_leaves_the_new_training_options_out_at_their_old_values():
+    """ema_decay off and shift_cells 0 train as before: the cached nets' keys stay valid."""
+    from locmap.config import to_dict
+    from locmap.study.stages import model_inputs
+    from traversability.learn.train import TrainConfig
+
+    before = to_dict(TrainConfig())
+    del before["ema_decay"], before["shift_cells"]
+    assert model_inputs(TrainConfig(), 0)["train"] == before
+    assert "ema_decay" not in TrainConfig().identity()
+    changed = model_inputs(TrainConfig(ema_decay=0.99, shift_cells=1), 0)["train"]
+    assert (changed["ema_decay"], changed["shift_cells"]) == (0.99, 1)
+
+
 def test_map_stage_key_leaves_a_new_option_out_at_its_old_value():
     """terrain_anchor_m at inf (no anchor) keeps the map key of before (cached maps valid)."""
     import math

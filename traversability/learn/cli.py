@@ -463,6 +463,19 @@ def configure_compare(parser: argparse.ArgumentParser):
     parser.add_argument("--epochs", type=positive_int, default=30, help="CNN epochs (30)")
     parser.add_argument("--patience", type=positive_int, default=8, help="early stopping (8)")
     parser.add_argument(
+        "--train",
+        action="append",
+        metavar="KEY=VALUE",
+        help="another training option of the CNN (a TrainConfig field, TOML value), e.g. "
+        "ema_decay=0.99 or shift_cells=1 (repeatable)",
+    )
+    parser.add_argument(
+        "--members",
+        type=bounded_int(1, 20),
+        default=1,
+        help="CNNs per task and seed, their outputs averaged (an ensemble; default 1)",
+    )
+    parser.add_argument(
         "--threads", type=bounded_int(1, 1024), default=None, help="torch CPU threads"
     )
     parser.add_argument("--n-boot", type=positive_int, default=2000, help="bootstrap resamples")
@@ -474,6 +487,20 @@ def configure_compare(parser: argparse.ArgumentParser):
         help="baseline (repeatable; default all)",
     )
     return _cmd_compare
+
+
+def _train_options(args: argparse.Namespace) -> dict:
+    """``--train key=value`` items as TrainConfig fields (the task and seed are compare's)."""
+    from locmap.config import parse_override
+    from locmap.errors import ConfigError
+
+    options: dict = {}
+    for item in args.train or ():
+        key, value = parse_override(item)
+        if key in ("task", "seed", "epochs", "patience"):
+            raise ConfigError(f"--train {item!r}: {key} is set by compare (or its own option)")
+        options[key] = value
+    return options
 
 
 def _cmd_compare(args: argparse.Namespace) -> int:
@@ -491,7 +518,7 @@ def _cmd_compare(args: argparse.Namespace) -> int:
     check_output_file(out, option="--out", inputs=inputs)
     md = out.with_suffix(".md")
     check_output_file(md, option="--out (its .md table)", inputs=inputs)
-    cfg = replace(TrainConfig(), epochs=args.epochs, patience=args.patience)
+    cfg = replace(TrainConfig(), epochs=args.epochs, patience=args.patience, **_train_options(args))
     cfg.validate()
     ds = _load_dataset(args.dataset)
     other = _load_dataset(args.transfer) if args.transfer else None
@@ -510,6 +537,7 @@ def _cmd_compare(args: argparse.Namespace) -> int:
         transfer=other,
         methods=args.method,
         n_boot=args.n_boot,
+        members=args.members,
     )
     result["dataset"] = str(args.dataset)
     if other is not None:

@@ -16,6 +16,9 @@ bound), and scores all of them on the same test strips. Per seed it reports:
   strips of the AUC gap to the best-AUC baseline and of the best baseline's RMSE over the
   CNN's (:func:`locmap.stats.paired_bootstrap`).
 
+``--members N`` trains N nets per task and seed (seeds :func:`member_seeds`) and averages
+their probabilities and times: an ensemble, scored as one model.
+
 Over the seeds: the mean of each score with its Student-t 95 % interval
 (:func:`locmap.stats.mean_interval`) and the largest McNemar p-value. ``--transfer
 OTHER.h5`` also scores every seed's models (and the ordinary baselines) on all strips of
@@ -88,20 +91,37 @@ def _baseline_predictions(train, tests: dict, methods, seed: int) -> dict:
     return out
 
 
-def _cnn_predictions(ds, train_idx, tests: dict, cfg, progress) -> dict:
-    """{test name: {"score", "pred", "time"}} of the CNN trained on ``train_idx``."""
+def member_seeds(seed: int, members: int) -> list[int]:
+    """Training seeds of an ensemble's members: ``seed`` alone, or ``seed * members + m``.
+
+    Distinct for every (seed, member) at a given ``members``, so the seeds' ensembles share
+    no net.
+    """
+    return [seed] if members == 1 else [seed * members + m for m in range(members)]
+
+
+def _cnn_predictions(ds, train_idx, tests: dict, cfg, progress, members: int = 1) -> dict:
+    """{test name: {"score", "pred", "time"}} of the CNN trained on ``train_idx``.
+
+    With ``members`` > 1, that many nets per task (seeds :func:`member_seeds`), their
+    probabilities and times averaged.
+    """
     from locmap.config import replace
     from traversability.learn.scoring import predict
     from traversability.learn.train import train_model
 
-    nets = {}
-    for task in (_CLASSIFY, _REGRESS):
-        c = replace(cfg, task=task)
-        nets[task] = train_model(ds, c, None, train_idx=train_idx, progress=progress).model
+    nets: dict = {_CLASSIFY: [], _REGRESS: []}
+    for member_seed in member_seeds(cfg.seed, members):
+        for task in nets:
+            c = replace(cfg, task=task, seed=member_seed)
+            nets[task].append(
+                train_model(ds, c, None, train_idx=train_idx, progress=progress).model
+            )
     out = {}
     for name, part in tests.items():
-        prob = predict(nets[_CLASSIFY], part)
-        out[name] = {"score": prob, "pred": prob > 0.5, "time": predict(nets[_REGRESS], part)}
+        prob = np.mean([predict(net, part) for net in nets[_CLASSIFY]], axis=0)
+        time_s = np.mean([predict(net, part) for net in nets[_REGRESS]], axis=0)
+        out[name] = {"score": prob, "pred": prob > 0.5, "time": time_s}
     return out
 
 
@@ -165,6 +185,7 @@ def compare_models(
     methods: Sequence[str] | None = None,
     transfer=None,
     n_boot: int = 2000,
+    members: int = 1,
     progress: bool | None = None,
 ) -> dict:
     """The CNN against every baseline on one dataset (see the module docstring).
@@ -186,13 +207,16 @@ def compare_models(
         Another world's strips, scored whole (the generalisation check).
     n_boot : int
         Bootstrap resamples of the paired intervals.
+    members : int
+        Nets per task and seed, averaged (an ensemble; 1: one net, as before).
     progress : bool, optional
         Training progress bars.
 
     Returns
     -------
     dict
-        ``test`` (sizes and the reference scores), ``per_seed`` (:func:`_seed_row`),
+        ``test`` (sizes and the reference scores), ``train`` (the CNN's training options),
+        ``per_seed`` (:func:`_seed_row`),
         ``summary`` (mean and 95 % interval over seeds of each score, the gaps, the largest
         McNemar p-value against the best-accuracy baseline of each seed) and, with
         ``transfer``, ``transfer``; ``wall_s``.
@@ -208,6 +232,8 @@ def compare_models(
     seeds = [check_seed(s, name="seed") for s in seeds]
     if len(seeds) < 1:
         raise ConfigError("seeds: expected at least one seed")
+    if not (isinstance(members, int) and not isinstance(members, bool) and 1 <= members <= 20):
+        raise ConfigError(f"members: expected an integer in 1..20, got {members!r}")
     methods = tuple(methods or BASELINES)
     for m in methods:
         if m not in available_baselines():
@@ -241,7 +267,7 @@ def compare_models(
     for seed in seeds:
         from locmap.config import replace
 
-        cnn = _cnn_predictions(ds, train_idx, tests, replace(cfg, seed=seed), progress)
+        cnn = _cnn_predictions(ds, train_idx, tests, replace(cfg, seed=seed), progress, members)
         base = _baseline_predictions(train_part, tests, methods, seed)
         row = _seed_row(test, cnn["test"], base, n_boot=n_boot, seed=seed)
         per_seed.append(row)
@@ -283,7 +309,11 @@ def compare_models(
         summary.setdefault("models", {})[name] = {
             k: over_seeds(lambda r, k=k, n=name: r["scores"][n][k]) for k in _SCORES
         }
-    out = {"test": info, "per_seed": per_seed, "summary": summary}
+    from dataclasses import asdict
+
+    train_cfg = {k: v for k, v in asdict(cfg).items() if k not in ("task", "seed")}
+    train_cfg["members"] = members
+    out = {"test": info, "train": train_cfg, "per_seed": per_seed, "summary": summary}
     if transfer is not None:
         t_ok = transfer.success
         t_info = {
@@ -344,8 +374,10 @@ def format_markdown(result: dict) -> str:
         "| model | accuracy | AUC | time RMSE [s] |",
         "|---|---|---|---|",
     ]
+    members = result.get("train", {}).get("members", 1)
+    cnn_label = "compact CNN" if members == 1 else f"compact CNN ({members} nets averaged)"
     for name, r in s["models"].items():
-        label = "compact CNN" if name == "cnn" else name
+        label = cnn_label if name == "cnn" else name
         lines.append(
             f"| {label} | {_fmt(r['accuracy'], 'accuracy')} | {_fmt(r['auc'], 'auc')} | "
             f"{_fmt(r['time_rmse_s'], 'rmse')} |"

@@ -66,6 +66,12 @@ __all__ = [
     "train_model",
 ]
 
+#: TrainConfig options added after nets were trained and cached, with the value that trains
+#: as before: at that value they stay out of the study's model stage key
+#: (:func:`locmap.study.stages.model_inputs`) and out of :meth:`TrainConfig.identity` (what
+#: a resumed checkpoint must share)
+TRAIN_KEY_UNCHANGED_AT = {"ema_decay": None, "shift_cells": 0}
+
 #: Wall times of a run in its folder, beside ``last.pt`` (see :func:`_read_timing`).
 _TIMING = "timing.json"
 
@@ -93,6 +99,9 @@ class TrainConfig:
     class_weight : {"balanced", "none"}
     mirror : bool
         Random left-right mirroring of training strips.
+    shift_cells : int
+        Random shifts of training strips by up to this many cells along and across the drive
+        (edge cells repeated), each axis drawn uniformly; 0 (default): none.
     dropout : float
     seed : int
     device : {"cpu", "cuda", "cuda:N"}
@@ -105,6 +114,11 @@ class TrainConfig:
         :func:`traversability.learn.checkpoints.load_weights`).
     model_kwargs : dict
         Passed to the backbone builder.
+    ema_decay : float, optional
+        Keep an exponential moving average of the weights, updated after every optimiser step
+        with this decay (:class:`torch.optim.swa_utils.AveragedModel`), its BatchNorm
+        statistics recomputed on the training strips before each validation; validation,
+        early stopping and the returned net use the average. Default: off.
     """
 
     model: str = "compact"
@@ -119,6 +133,7 @@ class TrainConfig:
     patience: int = 8
     class_weight: str = "balanced"
     mirror: bool = True
+    shift_cells: int = 0
     dropout: float = 0.2
     seed: int = 0
     device: str = "cpu"
@@ -126,6 +141,7 @@ class TrainConfig:
     max_train_samples: int | None = None
     weights: str | None = None
     model_kwargs: dict = field(default_factory=dict)
+    ema_decay: float | None = None
 
     def validate(self) -> None:
         """Raise :class:`~locmap.errors.ConfigError` for a bad parameter (before any work).
@@ -145,6 +161,8 @@ class TrainConfig:
             raise UnknownNameError(
                 f"unknown model {self.model!r}; available: {', '.join(available_models())}"
             )
+        if not (_is_int(self.shift_cells) and 0 <= self.shift_cells <= 10):
+            raise ConfigError(f"shift_cells: must be an integer in 0..10, got {self.shift_cells!r}")
         for k in ("epochs", "batch_size", "patience"):
             v = getattr(self, k)
             if not (_is_int(v) and v >= 1):
@@ -155,6 +173,10 @@ class TrainConfig:
                 raise ConfigError(f"{k}: must be a finite number >= 0, got {v!r}")
         if not (_is_number(self.val_fraction) and 0 < self.val_fraction < 1):
             raise ConfigError(f"val_fraction: must lie in (0, 1), got {self.val_fraction!r}")
+        if self.ema_decay is not None and not (
+            _is_number(self.ema_decay) and 0 < self.ema_decay < 1
+        ):
+            raise ConfigError(f"ema_decay: must lie in (0, 1), got {self.ema_decay!r}")
         if not (_is_number(self.dropout) and 0 <= self.dropout < 1):
             raise ConfigError(f"dropout: must lie in [0, 1), got {self.dropout!r}")
         for k in ("use_variance", "mirror"):
@@ -184,10 +206,17 @@ class TrainConfig:
         _check_build_kwargs(self.model, self.model_kwargs)
 
     def identity(self) -> dict:
-        """The fields a resumed run must share with the checkpoint (all but the budgets)."""
+        """The fields a resumed run must share with the checkpoint (all but the budgets).
+
+        Options added later are left out at their "as before" value
+        (:data:`TRAIN_KEY_UNCHANGED_AT`), so that older checkpoints still resume.
+        """
         d = asdict(self)
         for k in ("epochs", "max_time_s", "device", "patience"):
             d.pop(k)
+        for name, value in TRAIN_KEY_UNCHANGED_AT.items():
+            if d.get(name) == value:
+                del d[name]
         return d
 
 
@@ -310,6 +339,45 @@ def _write_timing(out: Path, epoch: int, train_seconds: float, history: list) ->
         "epoch_seconds": [h["seconds"] for h in history],
     }
     atomic_write_text(out / _TIMING, json.dumps(timing) + "\n")
+
+
+def _shift_batch(x, shifts: np.ndarray, k: int):
+    """Strip ``i`` moved by ``shifts[i] = (rows, columns)``: out[r, c] = x[r + dy, c + dx].
+
+    Cells that come from beyond the edge repeat the edge cell.
+    """
+    import torch
+
+    h, w = x.shape[-2:]
+    padded = torch.nn.functional.pad(x, (k, k, k, k), mode="replicate")
+    out = torch.empty_like(x)
+    for dy, dx in np.unique(shifts, axis=0):
+        sel = torch.from_numpy(np.flatnonzero((shifts == (dy, dx)).all(1)))
+        out[sel] = padded[sel, :, k + dy : k + dy + h, k + dx : k + dx + w]
+    return out
+
+
+def _ema_model(net, decay: float | None):
+    """The weights' moving average (its BatchNorm statistics too), or None when off."""
+    if decay is None:
+        return None
+    from torch.optim.swa_utils import AveragedModel, get_ema_multi_avg_fn
+
+    return AveragedModel(net, multi_avg_fn=get_ema_multi_avg_fn(float(decay)), use_buffers=False)
+
+
+def _refresh_batch_norm(net, x, batch_size: int, device) -> None:
+    """Recompute the BatchNorm statistics of averaged weights on the training strips.
+
+    The running statistics belong to the weights that produced them; averaged weights need
+    their own (:func:`torch.optim.swa_utils.update_bn`, one forward pass, no mirroring).
+    """
+    import torch
+    from torch.optim.swa_utils import update_bn
+
+    # train mode draws dropout masks: keep them out of the training's random stream
+    with torch.random.fork_rng(devices=[device.index or 0] if device.type == "cuda" else []):
+        update_bn((x[lo : lo + batch_size] for lo in range(0, len(x), batch_size)), net, device)
 
 
 def _loss_fn(task: str, class_weights):
@@ -455,6 +523,8 @@ def train_model(
             net.set_class_weights(class_weights)
         net.to(device)
         opt = torch.optim.AdamW(net.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
+        ema = _ema_model(net, cfg.ema_decay)
+        judged = net if ema is None else ema.module  # the net that is validated and kept
         history: list[dict] = []
         best_loss, best_epoch, bad_epochs = math.inf, -1, 0
         best_state = None
@@ -464,6 +534,8 @@ def train_model(
         if ckpt is not None:
             _load_state(net, ckpt["model_state"], last_path)
             opt.load_state_dict(ckpt["optimizer_state"])
+            if ema is not None:
+                _load_state(ema, ckpt["ema_state"], last_path)
             spent, seconds = _read_timing(out, ckpt)
             history = [{**h, "seconds": t} for h, t in zip(ckpt["history"], seconds)]
             best_loss, best_epoch = float(ckpt["best_loss"]), int(ckpt["best_epoch"])
@@ -492,6 +564,8 @@ def train_model(
             rng = np.random.default_rng([cfg.seed, epoch])
             order = rng.permutation(n)
             flips = rng.random(n) < 0.5 if cfg.mirror else np.zeros(n, bool)
+            k = cfg.shift_cells
+            shifts = rng.integers(-k, k + 1, size=(n, 2)) if k else None
             t0 = time.perf_counter()
             total, seen, out_of_time = 0.0, 0, False
             for lo in range(0, n, cfg.batch_size):
@@ -502,11 +576,15 @@ def train_model(
                 fb = torch.from_numpy(flips[b])
                 if fb.any():
                     xb = torch.where(fb[:, None, None, None], xb.flip(-1), xb)
+                if shifts is not None:
+                    xb = _shift_batch(xb, shifts[b], k)
                 xb, yb = xb.to(device), y_all[b].to(device)
                 loss = loss_fn(net(xb), yb)
                 opt.zero_grad(set_to_none=True)
                 loss.backward()
                 opt.step()
+                if ema is not None:
+                    ema.update_parameters(net)
                 total += float(loss.detach()) * len(b)
                 seen += len(b)
                 if (
@@ -515,7 +593,9 @@ def train_model(
                 ):
                     out_of_time = True
                     break
-            val_loss, val_metric = _val_scores(net, va_view, val_loss_fn, 512, device)
+            if ema is not None:
+                _refresh_batch_norm(ema.module, x_all, 512, device)
+            val_loss, val_metric = _val_scores(judged, va_view, val_loss_fn, 512, device)
             history.append(
                 {
                     "epoch": epoch,
@@ -530,7 +610,7 @@ def train_model(
             improved = val_loss < best_loss
             if improved:
                 best_loss, best_epoch, bad_epochs = val_loss, epoch, 0
-                best_state = {k: v.detach().cpu().clone() for k, v in net.state_dict().items()}
+                best_state = {k: v.detach().cpu().clone() for k, v in judged.state_dict().items()}
             else:
                 bad_epochs += 1
             bar.set_postfix(loss=f"{history[-1]['train_loss']:.4f}", val=f"{val_loss:.4f}")
@@ -559,6 +639,7 @@ def train_model(
                         **base,
                         "model_state": {k: v.detach().cpu() for k, v in net.state_dict().items()},
                         "optimizer_state": opt.state_dict(),
+                        **({} if ema is None else {"ema_state": ema.state_dict()}),
                         "epoch": epoch,
                         "history": [
                             {k: v for k, v in h.items() if k != "seconds"} for h in history

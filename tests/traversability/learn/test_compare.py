@@ -87,6 +87,40 @@ def test_transfer_scores_the_whole_other_dataset(data, result):
     assert "Transfer" in format_markdown(result)
 
 
+def test_an_ensemble_is_the_mean_of_its_members_outputs(data):
+    """members=2: the CNN's scores are those of the two nets' averaged outputs, recomputed."""
+    from sklearn.metrics import roc_auc_score
+
+    from locmap.config import replace
+    from locmap.errors import ConfigError
+    from traversability.learn.compare import member_seeds
+    from traversability.learn.scoring import predict
+    from traversability.learn.train import train_model
+
+    ds, _ = data
+    res = compare_models(ds, seeds=(1,), train=FAST, methods=METHODS, n_boot=20, members=2)
+    assert res["train"]["members"] == 2 and member_seeds(1, 2) == [2, 3]
+    tr, te = stratified_split(ds, 0.2, seed=0)
+    test = ds.subset(te)
+    prob, time_s = [], []
+    for s in (2, 3):
+        for task, out in (("classification", prob), ("regression", time_s)):
+            net = train_model(ds, replace(FAST, task=task, seed=s), train_idx=tr).model
+            out.append(predict(net, test))
+    p, t = np.mean(prob, 0), np.mean(time_s, 0)
+    cnn = res["per_seed"][0]["scores"]["cnn"]
+    y = test.success
+    assert cnn["accuracy"] == pytest.approx(np.mean((p > 0.5) == y), abs=1e-12)
+    assert cnn["auc"] == pytest.approx(roc_auc_score(y, p), abs=1e-12)
+    rmse = np.sqrt(np.mean((t[y] - test.time_s[y]) ** 2))
+    assert cnn["time_rmse_s"] == pytest.approx(rmse, rel=1e-9)
+    assert "(2 nets averaged)" in format_markdown(res)
+    single = compare_models(ds, seeds=(1,), train=FAST, methods=METHODS, n_boot=20)
+    assert single["per_seed"][0]["scores"]["cnn"] != cnn
+    with pytest.raises(ConfigError, match="members"):
+        compare_models(ds, seeds=(1,), train=FAST, methods=METHODS, members=0)
+
+
 def test_a_test_part_without_failures_is_refused():
     ds = make_synthetic_strips(40, seed=0)
     ds = ds.subset(np.flatnonzero(ds.success))
@@ -112,3 +146,13 @@ def test_the_command_writes_json_and_markdown_and_is_deterministic(tmp_path, dat
     assert main([*args, "--out", str(path)]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "--out" in err[0]
+    # --train: another training option, recorded in the result
+    assert a["train"]["shift_cells"] == 0 and a["train"]["epochs"] == 1
+    assert main([*args, "--train", "shift_cells=1", "--out", str(tmp_path / "c.json")]) == 0
+    c = json.loads((tmp_path / "c.json").read_text())
+    assert c["train"]["shift_cells"] == 1 and c["per_seed"] != a["per_seed"]
+    for bad in ("no_such_option=1", "shift_cells=-1", "seed=3", "ema_decay"):
+        capsys.readouterr()
+        assert main([*args, "--train", bad, "--out", str(tmp_path / "d.json")]) == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and not (tmp_path / "d.json").exists(), (bad, err)

@@ -110,6 +110,88 @@ def test_same_seed_same_weights_and_exact_resume(tmp_path):
         train_model(ds, _cfg(epochs=4, lr=0.1), tmp_path / "b", train_idx=tr, resume=True)
 
 
+def test_weight_average_is_the_moving_average_of_the_trained_weights(tmp_path):
+    """``ema_decay``: the kept net is A_e = d A_(e-1) + (1 - d) W_e over the trained W_e.
+
+    One batch per epoch, so one optimiser step (and one average update) per epoch; the W_e
+    come from a plain training stopped and resumed after every epoch (exact, tested above).
+    """
+    ds, tr, _ = _data()
+    epochs, decay = 4, 0.6
+    cfg = _cfg(epochs=epochs, batch_size=512, lr=1e-2, patience=epochs)
+    trained = []
+    for _ in range(epochs):
+        train_model(
+            ds,
+            cfg,
+            tmp_path / "raw",
+            train_idx=tr,
+            resume=True,
+            progress=False,
+            callback=lambda r: True,
+        )
+        trained.append(load_checkpoint(tmp_path / "raw" / "last.pt")["model_state"])
+    assert not torch.equal(trained[0]["head.0.weight"], trained[-1]["head.0.weight"])
+    average = [dict(trained[0])]
+    for w in trained[1:]:
+        average.append({k: decay * average[-1][k] + (1 - decay) * w[k] for k in w})
+    res = train_model(
+        ds, _cfg(**{**cfg.__dict__, "ema_decay": decay}), train_idx=tr, progress=False
+    )
+    kept = dict(res.model.named_parameters())  # BatchNorm's statistics are recomputed
+    assert res.best_epoch == epochs - 1  # the validation loss falls at this rate
+    expected = average[res.best_epoch]
+    for k, v in kept.items():
+        torch.testing.assert_close(v.detach(), expected[k], rtol=1e-5, atol=1e-6)
+    assert not torch.equal(kept["head.0.weight"], trained[res.best_epoch]["head.0.weight"])
+    # interrupted and resumed: the same average
+    stopped = train_model(
+        ds,
+        _cfg(epochs=3, ema_decay=0.9),
+        tmp_path / "e",
+        train_idx=tr,
+        progress=False,
+        callback=lambda r: True,
+    )
+    assert len(stopped.history) == 1
+    resumed = train_model(
+        ds,
+        _cfg(epochs=3, ema_decay=0.9),
+        tmp_path / "e",
+        train_idx=tr,
+        resume=True,
+        progress=False,
+    )
+    full = train_model(ds, _cfg(epochs=3, ema_decay=0.9), None, train_idx=tr, progress=False)
+    assert _same_weights(full.model, resumed.model)
+    for bad in (0.0, 1.0, -0.5, float("nan"), True):
+        with pytest.raises(ConfigError, match="ema_decay"):
+            _cfg(ema_decay=bad).validate()
+
+
+def test_shifted_strips_are_the_strips_moved_with_their_edges_repeated():
+    from traversability.learn.train import _shift_batch
+
+    rng = np.random.default_rng(3)
+    x = torch.from_numpy(rng.normal(size=(6, 2, 9, 7)).astype(np.float32))
+    shifts = rng.integers(-2, 3, size=(6, 2))
+    out = _shift_batch(x, shifts, 2)
+    for i, (dy, dx) in enumerate(shifts):
+        rows = np.clip(np.arange(9) + dy, 0, 8)
+        cols = np.clip(np.arange(7) + dx, 0, 6)
+        assert torch.equal(out[i], x[i][:, rows][:, :, cols])
+    assert torch.equal(_shift_batch(x, np.zeros((6, 2), int), 2), x)
+    # training with shifts runs, differs from training without, and repeats itself
+    ds, tr, _ = _data()
+    a = train_model(ds, _cfg(shift_cells=1), train_idx=tr, progress=False)
+    b = train_model(ds, _cfg(shift_cells=1), train_idx=tr, progress=False)
+    plain = train_model(ds, _cfg(), train_idx=tr, progress=False)
+    assert _same_weights(a.model, b.model) and not _same_weights(a.model, plain.model)
+    for bad in (-1, 11, 1.5, True):
+        with pytest.raises(ConfigError, match="shift_cells"):
+            _cfg(shift_cells=bad).validate()
+
+
 def test_regression_learns_something(tmp_path):
     ds = small_strips()
     tr, te = stratified_split(ds, 0.25, seed=0)
