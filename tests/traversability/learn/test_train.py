@@ -145,24 +145,13 @@ def test_weight_average_is_the_moving_average_of_the_trained_weights(tmp_path):
         torch.testing.assert_close(v.detach(), expected[k], rtol=1e-5, atol=1e-6)
     assert not torch.equal(kept["head.0.weight"], trained[res.best_epoch]["head.0.weight"])
     # interrupted and resumed: the same average
+    ema_cfg = _cfg(epochs=3, ema_decay=0.9)
     stopped = train_model(
-        ds,
-        _cfg(epochs=3, ema_decay=0.9),
-        tmp_path / "e",
-        train_idx=tr,
-        progress=False,
-        callback=lambda r: True,
+        ds, ema_cfg, tmp_path / "e", train_idx=tr, progress=False, callback=lambda r: True
     )
     assert len(stopped.history) == 1
-    resumed = train_model(
-        ds,
-        _cfg(epochs=3, ema_decay=0.9),
-        tmp_path / "e",
-        train_idx=tr,
-        resume=True,
-        progress=False,
-    )
-    full = train_model(ds, _cfg(epochs=3, ema_decay=0.9), None, train_idx=tr, progress=False)
+    resumed = train_model(ds, ema_cfg, tmp_path / "e", train_idx=tr, resume=True, progress=False)
+    full = train_model(ds, ema_cfg, None, train_idx=tr, progress=False)
     assert _same_weights(full.model, resumed.model)
     for bad in (0.0, 1.0, -0.5, float("nan"), True):
         with pytest.raises(ConfigError, match="ema_decay"):
