@@ -358,7 +358,7 @@ def _shift_batch(x, shifts: np.ndarray, k: int):
 
 
 def _ema_model(net, decay: float | None):
-    """The weights' moving average (its BatchNorm statistics too), or None when off."""
+    """The weights' moving average (BatchNorm statistics: :func:`_refresh_batch_norm`), or None."""
     if decay is None:
         return None
     from torch.optim.swa_utils import AveragedModel, get_ema_multi_avg_fn
