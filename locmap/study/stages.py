@@ -461,15 +461,11 @@ def model_inputs(train_cfg, seed: int) -> dict:
     """The parts of a model stage's cache key that say which net is trained how."""
     from locmap.config import replace
     from traversability.learn.models import model_build_kwargs
-    from traversability.learn.train import TRAIN_KEY_UNCHANGED_AT
+    from traversability.learn.train import without_unchanged_options
 
     cfg = replace(train_cfg, seed=seed)
-    train = _cfg_dict(cfg)
-    for name, value in TRAIN_KEY_UNCHANGED_AT.items():  # later options at "as before"
-        if train.get(name) == value:
-            del train[name]
     return {
-        "train": train,
+        "train": without_unchanged_options(_cfg_dict(cfg)),
         "architecture": _jsonable(model_build_kwargs(cfg.model, **cfg.model_kwargs)),
     }
 

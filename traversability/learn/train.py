@@ -72,6 +72,12 @@ __all__ = [
 #: a resumed checkpoint must share)
 TRAIN_KEY_UNCHANGED_AT = {"ema_decay": None, "shift_cells": 0}
 
+
+def without_unchanged_options(fields: dict) -> dict:
+    """``fields`` (a TrainConfig as a dict) less the later options at their "as before" value."""
+    return {k: v for k, v in fields.items() if TRAIN_KEY_UNCHANGED_AT.get(k, ...) != v}
+
+
 #: Wall times of a run in its folder, beside ``last.pt`` (see :func:`_read_timing`).
 _TIMING = "timing.json"
 
@@ -214,10 +220,7 @@ class TrainConfig:
         d = asdict(self)
         for k in ("epochs", "max_time_s", "device", "patience"):
             d.pop(k)
-        for name, value in TRAIN_KEY_UNCHANGED_AT.items():
-            if d.get(name) == value:
-                del d[name]
-        return d
+        return without_unchanged_options(d)
 
 
 @dataclass
