@@ -567,12 +567,16 @@ def test_model_stage_key_leaves_the_new_training_options_out_at_their_old_values
     from locmap.study.stages import model_inputs
     from traversability.learn.train import TrainConfig
 
-    before = to_dict(TrainConfig())
+    old = TrainConfig(shift_cells=0)  # the training defaults before stop 36
+    before = to_dict(old)
     del before["ema_decay"], before["shift_cells"]
-    assert model_inputs(TrainConfig(), 0)["train"] == before
-    assert "ema_decay" not in TrainConfig().identity()
-    changed = model_inputs(TrainConfig(ema_decay=0.99, shift_cells=1), 0)["train"]
-    assert (changed["ema_decay"], changed["shift_cells"]) == (0.99, 1)
+    assert model_inputs(old, 0)["train"] == before
+    assert "ema_decay" not in old.identity() and "shift_cells" not in old.identity()
+    # the default since stop 36 (one-cell shifts) is another training: another key
+    assert model_inputs(TrainConfig(), 0)["train"] == {**before, "shift_cells": 1}
+    assert TrainConfig().identity()["shift_cells"] == 1
+    changed = model_inputs(TrainConfig(ema_decay=0.99, shift_cells=2), 0)["train"]
+    assert (changed["ema_decay"], changed["shift_cells"]) == (0.99, 2)
 
 
 def test_map_stage_key_leaves_a_new_option_out_at_its_old_value():

@@ -467,7 +467,7 @@ def configure_compare(parser: argparse.ArgumentParser):
         action="append",
         metavar="KEY=VALUE",
         help="another training option of the CNN (a TrainConfig field, TOML value), e.g. "
-        "ema_decay=0.99 or shift_cells=1 (repeatable)",
+        "ema_decay=0.99 or shift_cells=0 (repeatable)",
     )
     parser.add_argument(
         "--members",

@@ -107,7 +107,11 @@ class TrainConfig:
         Random left-right mirroring of training strips.
     shift_cells : int
         Random shifts of training strips by up to this many cells along and across the drive
-        (edge cells repeated), each axis drawn uniformly; 0 (default): none.
+        (edge cells repeated), each axis drawn uniformly; 0: none. Default 1 (since stop 36;
+        0 before): on a dev split of the lunar-v2 training strips (never the test part) it
+        raised the compact CNN's accuracy from 94.58 to 95.09 % and its AUC from 0.957 to
+        0.962 (means over 3 and 6 seeds; docs/experiments.md, "Training the compact CNN
+        better"); ``shift_cells = 0`` trains as before and keeps the old cache keys.
     dropout : float
     seed : int
     device : {"cpu", "cuda", "cuda:N"}
@@ -139,7 +143,7 @@ class TrainConfig:
     patience: int = 8
     class_weight: str = "balanced"
     mirror: bool = True
-    shift_cells: int = 0
+    shift_cells: int = 1
     dropout: float = 0.2
     seed: int = 0
     device: str = "cpu"

@@ -147,10 +147,10 @@ def test_the_command_writes_json_and_markdown_and_is_deterministic(tmp_path, dat
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "--out" in err[0]
     # --train: another training option, recorded in the result
-    assert a["train"]["shift_cells"] == 0 and a["train"]["epochs"] == 1
-    assert main([*args, "--train", "shift_cells=1", "--out", str(tmp_path / "c.json")]) == 0
+    assert a["train"]["shift_cells"] == 1 and a["train"]["epochs"] == 1
+    assert main([*args, "--train", "shift_cells=0", "--out", str(tmp_path / "c.json")]) == 0
     c = json.loads((tmp_path / "c.json").read_text())
-    assert c["train"]["shift_cells"] == 1 and c["per_seed"] != a["per_seed"]
+    assert c["train"]["shift_cells"] == 0 and c["per_seed"] != a["per_seed"]
     for bad in ("no_such_option=1", "shift_cells=-1", "seed=3", "ema_decay"):
         capsys.readouterr()
         assert main([*args, "--train", bad, "--out", str(tmp_path / "d.json")]) == 2

@@ -118,7 +118,8 @@ def test_weight_average_is_the_moving_average_of_the_trained_weights(tmp_path):
     """
     ds, tr, _ = _data()
     epochs, decay = 4, 0.6
-    cfg = _cfg(epochs=epochs, batch_size=512, lr=1e-2, patience=epochs)
+    # no shifts: at this rate the validation loss then falls at every epoch (asserted below)
+    cfg = _cfg(epochs=epochs, batch_size=512, lr=1e-2, patience=epochs, shift_cells=0)
     trained = []
     for _ in range(epochs):
         train_model(
@@ -174,8 +175,9 @@ def test_shifted_strips_are_the_strips_moved_with_their_edges_repeated():
     ds, tr, _ = _data()
     a = train_model(ds, _cfg(shift_cells=1), train_idx=tr, progress=False)
     b = train_model(ds, _cfg(shift_cells=1), train_idx=tr, progress=False)
-    plain = train_model(ds, _cfg(), train_idx=tr, progress=False)
+    plain = train_model(ds, _cfg(shift_cells=0), train_idx=tr, progress=False)
     assert _same_weights(a.model, b.model) and not _same_weights(a.model, plain.model)
+    assert TrainConfig().shift_cells == 1  # the default since stop 36
     for bad in (-1, 11, 1.5, True):
         with pytest.raises(ConfigError, match="shift_cells"):
             _cfg(shift_cells=bad).validate()
