@@ -356,6 +356,12 @@ class WorldSpec:
         When a settle rung is given up early (``TrialParams.abandon_at_rest_s``): after that
         long at rest with the pose out of bounds (``"rest"``, v0 and v1), or after that long
         with the pose out of bounds at all (``"misplaced"``).
+    settle_lowered_m : float or None
+        A first settle rung before the drop ladder: the rover is placed on the plane of the
+        terrain under its wheels with this clearance (``World.terrain_pose``) and let settle,
+        so that it is lowered onto the ground where the plan put it rather than dropped
+        (the ladder's 6.5 m fall turns a 2.5 cm move of the start into a 5 cm, 0.9 deg one,
+        median, up to 24 cm and 9 deg). None (v0-v2): the ladder alone.
     plan_cell_m : float
         Edge of the trial plan's start cells (thesis: 4 m, one start per cell and
         heading). Smaller cells put more starts on the same terrain (overlapping strips).
@@ -388,6 +394,7 @@ class WorldSpec:
     settle_hz: float | None = None
     settle_from_drop: bool = False
     settle_abandon: Literal["rest", "misplaced"] = "rest"
+    settle_lowered_m: float | None = None
     plan_cell_m: float = 4.0
 
     def __post_init__(self) -> None:
@@ -420,6 +427,8 @@ class WorldSpec:
             _positive("world", blocked_after_s=self.blocked_after_s)
         if self.settle_hz is not None:
             _positive("world", settle_hz=self.settle_hz)
+        if self.settle_lowered_m is not None:
+            _non_negative("world", settle_lowered_m=self.settle_lowered_m)
         if self.settle_abandon not in ("rest", "misplaced"):
             raise ConfigError(
                 f"world.settle_abandon: expected 'rest' or 'misplaced', got {self.settle_abandon!r}"

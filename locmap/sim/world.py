@@ -31,8 +31,9 @@ tiny visual sphere: without a visual shape pybullet builds a render mesh of ever
 (as long again as the collision shape) that a physics world never draws.
 
 Physics: lunar gravity and friction 1.0 from the spec (pybullet multiplies the friction
-coefficients of a contact, so the wheels have 1.0 and the terrain the spec's value); 60 Hz
-fixed steps, 10 solver iterations, no restitution, the rover's sleeping disabled; static
+coefficients of a contact, so the wheels have 1.0 and the terrain the spec's value); the
+spec's fixed step (v0: 60 Hz, v1-v3: 120 Hz) and solver iterations (v0-v2: 10, v3: 50), no
+restitution, the rover's sleeping disabled; static
 bodies are rigid bodies (maximal coordinates), which pybullet steps at a fraction of the
 cost of static multibodies.
 
@@ -53,7 +54,13 @@ from typing import Literal
 import numpy as np
 
 from locmap.errors import ConfigError, InputError
-from locmap.geometry import quat_from_rpy, rpy_from_quat, se3_from_xyz_quat, yaw_from_quat
+from locmap.geometry import (
+    quat_from_rpy,
+    rpy_from_quat,
+    se3_from_xyz_quat,
+    se3_from_xyz_rpy,
+    yaw_from_quat,
+)
 from locmap.heightmap import HeightMap
 from locmap.sim.registry import WorldSpec
 from locmap.sim.rover import Rover, RoverParams
@@ -394,6 +401,57 @@ class World:
         if np.all(np.isnan(z)):
             raise InputError(f"pose ({x:.3f}, {y:.3f}) is outside this world's terrain")
         return float(np.nanmax(z))
+
+    def terrain_pose(
+        self, x: float, y: float, yaw: float, clearance_m: float = 0.02
+    ) -> tuple[float, float, float]:
+        """Base height, roll and pitch that hold the rover ``clearance_m`` above the terrain.
+
+        The ground under each wheel is the highest collision surface within half a wheel
+        radius of the point below its centre; roll and pitch are those of the least-squares
+        plane through the four, and the base is then raised until every wheel's lowest point
+        and the chassis' underside (over the terrain between the wheels: a rock there holds
+        the chassis up) are at least ``clearance_m`` above the surface. Placing the rover so
+        and letting it settle lowers it onto the terrain rather than dropping it.
+        """
+        p = self.rover_params
+        res = self.collision_map.resolution
+        centres = p.wheel_centers_base()
+        c, s = math.cos(yaw), math.sin(yaw)
+
+        def world_xy(u, v):
+            return x + c * u - s * v, y + s * u + c * v
+
+        reach = 0.5 * p.wheel_radius_m
+        du, dv = np.meshgrid(
+            np.arange(-reach, reach + 1e-9, 0.5 * res), np.arange(-reach, reach + 1e-9, 0.5 * res)
+        )
+        disc = du * du + dv * dv <= reach * reach + 1e-12
+        du, dv = du[disc], dv[disc]
+        ground = np.empty(4)
+        for k, (u, v, _) in enumerate(centres):
+            z = self.surface_height(*world_xy(u + du, v + dv))
+            if np.all(np.isnan(z)):
+                raise InputError(f"pose ({x:.3f}, {y:.3f}) is outside this world's terrain")
+            ground[k] = np.nanmax(z)
+        design = np.column_stack([np.ones(4), centres[:, 0], centres[:, 1]])
+        _, slope_u, slope_v = np.linalg.lstsq(design, ground, rcond=None)[0]
+        pitch = -math.atan(slope_u)
+        roll = math.atan(slope_v * math.cos(pitch))
+        rot = se3_from_xyz_rpy((0.0, 0.0, 0.0), roll, pitch, yaw)[:3, :3]
+        z_base = float(np.max(ground + p.wheel_radius_m + clearance_m - (centres @ rot.T)[:, 2]))
+        # the chassis' underside over the terrain between the wheels
+        hl = 0.5 * p.length_m
+        hw = 0.5 * p.track_m - p.wheel_radius_m
+        u, v = np.meshgrid(
+            np.arange(-hl, hl + 1e-9, 0.5 * res), np.arange(-hw, hw + 1e-9, 0.5 * res)
+        )
+        under = np.column_stack([u.ravel(), v.ravel(), np.full(u.size, -0.5 * p.chassis_height_m)])
+        surface = self.surface_height(*world_xy(under[:, 0], under[:, 1]))
+        need = surface + clearance_m - (under @ rot.T)[:, 2]
+        if np.any(np.isfinite(need)):
+            z_base = max(z_base, float(np.nanmax(need)))
+        return z_base, roll, pitch
 
     def teleport(
         self,

@@ -25,6 +25,13 @@ as it was, so its collections and studies reproduce.
   process and load), and the whole lunar-v2 plan runs in 28 min on 2 cores (v1: about 58
   min extrapolated). The full lunar-v2 collection: 11.3 % of the 7999 driven trials fail, 82
   % of them blocked (docs/experiments.md).
+- **v3** (lunar-v3, tiny-v3): v2 with the rover lowered onto the terrain before the drop
+  ladder (:data:`V3_SETTLE_LOWERED_M`): it starts where the plan put it, and a start moved
+  by 2.5 cm and 0.3 deg stays moved by that much, where the ladder's 6.5 m fall bounced it
+  5 cm and 0.9 deg further (median); and pybullet's contact solver at 50 iterations
+  (:data:`V3_SOLVER_ITERATIONS`). On a 727-trial sample of the lunar plan (100 cells, a
+  jittered repeat each) the outcomes that repeat go from 96.7 % (23 flips) to 98.1 % (14)
+  with the lowered rung and 98.8 % (9) with both.
 """
 
 from __future__ import annotations
@@ -48,6 +55,8 @@ __all__ = [
     "V1_LUNAR_ROCKS",
     "V1_PHYSICS_HZ",
     "V2_SETTLE_HZ",
+    "V3_SETTLE_LOWERED_M",
+    "V3_SOLVER_ITERATIONS",
 ]
 
 #: The v1 rover: the scout's geometry and masses with an effort-limited drive. Each value
@@ -231,6 +240,39 @@ register_world(_v2("lunar-v1", f"thesis lunar world, {_V2_TEXT}"))
 register_world(_v2("mars-v1", f"thesis martian world, {_V2_TEXT}"))
 register_world(_v2("lunar-small-v1", f"demo world, {_V2_TEXT}"))
 register_world(_v2("tiny-v1", f"test world, {_V2_TEXT}"))
+
+#: Clearance of the v3 worlds' first settle rung (``WorldSpec.settle_lowered_m``): the rover
+#: is placed on the plane of the terrain under its wheels this far above it and settles from
+#: there. 2 cm is a fall of 0.16 s at 1.62 m/s^2 (0.23 m/s at the ground), enough that the
+#: wheel spheres and the chassis start clear of a surface they were fitted to only
+#: approximately (the highest ground within half a wheel radius). On a lunar-v2 sample the
+#: settled start moved from the plan by 2.2 cm (median; with the 6.5 m drop 17 cm), and a
+#: 2.5 cm, 0.3 deg jitter of the plan by 2.1 cm and 0.23 deg (drop: 5.0 cm and 0.87 deg).
+V3_SETTLE_LOWERED_M = 0.02
+
+
+#: pybullet's contact solver iterations in the v3 worlds (v0-v2: 10; pybullet's default is
+#: 50). With the lowered rung, on the 727-trial lunar sample the outcomes that flip under a
+#: jittered start go from 14 at 10 iterations to 9 at 50, and the sample ran no slower
+#: (481 s against 589 s, back to back on 2 cores): a better-converged contact between a wheel
+#: and a boulder's face decides fewer grazing contacts by chance, and the rover comes to
+#: rest in fewer checks.
+V3_SOLVER_ITERATIONS = 50
+
+
+def _v3(v2_id: str, description: str) -> WorldSpec:
+    return _next_version(
+        v2_id,
+        3,
+        description,
+        settle_lowered_m=V3_SETTLE_LOWERED_M,
+        solver_iterations=V3_SOLVER_ITERATIONS,
+    )
+
+
+_V3_TEXT = "v3: v2 with the rover lowered onto the terrain first, 50 solver iterations"
+register_world(_v3("lunar-v2", f"thesis lunar world, {_V3_TEXT}"))
+register_world(_v3("tiny-v2", f"test world, {_V3_TEXT}"))
 
 #: The demo world's boulders: twice lunar-v1's density coefficient (V1_LUNAR_ROCKS), the same
 #: size law. Measured on lunar-small-v2's 536 starts (4 m cells): 0.003 leaves 8.4 % of them

@@ -201,8 +201,9 @@ def repeat_trials(
     Repeat ``k`` (1, 2, ...) runs :func:`~traversability.data.plan.jitter_specs` of the trials'
     planned starts with seed ``k`` under the original's trial parameters (its ``config``), as a
     resumable collection in ``out_dir/repeat-<k>/``: a stopped run continues where it stopped,
-    a finished repeat is read back. A moved start builds its own local world (its 5 cm
-    collision grid aligned to the moved start), ~0.55 s a trial on one core.
+    a finished repeat is read back. A moved start builds its own local world around it (cut
+    from the same world-anchored 5 cm collision grid, so the terrain under the rover is the
+    same), ~0.55 s a trial on one core.
 
     Parameters
     ----------

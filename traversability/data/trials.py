@@ -16,7 +16,14 @@ A trial, for one :class:`~traversability.data.plan.TrialSpec`:
    velocity below 1 deg/s on each axis, roll and pitch within 45 deg, position within 1 m of
    the planned x and y, heading within 10 deg of the planned one. Otherwise the next lower
    drop height of the ladder (thesis: 6.5, 4, 3, 2, 1, 0, -1 m) is tried; after the last the
-   start is recorded as ``settle_failed``.
+   start is recorded as ``settle_failed``. From lunar-v3 on (``settle_lowered_m``) a first
+   rung comes before the ladder: the rover is placed on the plane of the terrain under its
+   wheels, 2 cm clear of it (:meth:`locmap.sim.world.World.terrain_pose`), and settles from
+   there, so that it starts where the plan put it. A 6.5 m fall in lunar gravity (4.6 m/s at
+   the ground) bounces: on a lunar-v2 sample the settled start was 17 cm from the plan
+   (median), and a 2.5 cm, 0.3 deg move of the plan moved it 5 cm and 0.9 deg (median; up to
+   24 cm and 9 deg), which is what made jittered repeats disagree. The rung's "drop height"
+   in the results is its clearance.
 2. **Drive** straight at 1.5 m/s (a constant ``cmd_vel``, no heading correction, as the
    thesis) from the settled pose for 4.614 m along its heading, with a 15 s limit, recording
    the true pose at 20 Hz (the odometry trace; ``t`` from the start of the drive).
@@ -117,6 +124,10 @@ class TrialParams:
         that landed on its back or turned away gives up the rung without waiting to come to
         rest, which on lunar-v1 takes up to the whole 15 s rung while it rocks); None = the
         world's ``settle_abandon``.
+    settle_lowered_m : float or None
+        Clearance of a first settle rung that places the rover on the plane of the terrain
+        under its wheels (``World.terrain_pose``) before the drop ladder; None = the world's
+        ``settle_lowered_m`` (None before lunar-v3: the ladder alone), ``inf`` = never.
     """
 
     drop_heights_m: tuple[float, ...] = DROP_HEIGHTS_M
@@ -141,6 +152,7 @@ class TrialParams:
     settle_hz: float | None = None
     settle_from_drop: bool | None = None
     settle_abandon: str | None = None
+    settle_lowered_m: float | None = None
 
     def __post_init__(self) -> None:
         hs = tuple(float(h) for h in self.drop_heights_m)
@@ -172,6 +184,16 @@ class TrialParams:
                         f"trial.settle_from_drop: expected true or false, got {value!r}"
                     )
                 continue
+            if name == "settle_lowered_m":
+                if value is not None and not (
+                    isinstance(value, (int, float))
+                    and not isinstance(value, bool)
+                    and (value == math.inf or (math.isfinite(value) and value >= 0))
+                ):
+                    raise ConfigError(
+                        f"trial.settle_lowered_m: must be a number >= 0 or inf, got {value!r}"
+                    )
+                continue
             if name == "settle_abandon":
                 if value not in (None, "rest", "misplaced"):
                     raise ConfigError(
@@ -191,6 +213,10 @@ class TrialParams:
         """JSON-friendly fields."""
         d = asdict(self)
         d["drop_heights_m"] = list(self.drop_heights_m)
+        if d["settle_lowered_m"] is None:
+            # left out at its default, so that the records of the collections made before
+            # the option existed still equal it (shipped trials are checked against them)
+            del d["settle_lowered_m"]
         return d
 
 
@@ -268,8 +294,17 @@ def _settle_ladder(w, spec: TrialSpec, params: TrialParams) -> float | None:
         first = 0
         wait_steps = round(wait_s / w.dt)
     checks += first
-    for h in params.drop_heights_m:
-        w.teleport(spec.x, spec.y, spec.yaw, drop_height_m=h)
+    lowered = (
+        w.spec.settle_lowered_m if params.settle_lowered_m is None else params.settle_lowered_m
+    )
+    rungs = [("lowered", lowered)] if lowered is not None and math.isfinite(lowered) else []
+    rungs += [("drop", h) for h in params.drop_heights_m]
+    for kind, h in rungs:
+        if kind == "lowered":
+            z, roll, pitch = w.terrain_pose(spec.x, spec.y, spec.yaw, clearance_m=h)
+            w.teleport(spec.x, spec.y, spec.yaw, z=z, roll=roll, pitch=pitch)
+        else:
+            w.teleport(spec.x, spec.y, spec.yaw, drop_height_m=h)
         if wait_steps:
             w.step(wait_steps)
         ok_run = stuck_run = 0
