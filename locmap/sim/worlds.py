@@ -31,7 +31,9 @@ as it was, so its collections and studies reproduce.
   5 cm and 0.9 deg further (median); and pybullet's contact solver at 50 iterations
   (:data:`V3_SOLVER_ITERATIONS`). On a 727-trial sample of the lunar plan (100 cells, a
   jittered repeat each) the outcomes that repeat go from 96.7 % (23 flips) to 98.1 % (14)
-  with the lowered rung and 98.8 % (9) with both.
+  with the lowered rung and 98.8 % (9) with both. The full lunar-v3 collection: 11.0 % of the
+  8118 driven trials fail (84 % blocked; 14 starts never settled, lunar-v2: 133), and 99.0 % of
+  its 1624 test trials repeat (lunar-v2: 96.75 %), time noise 0.11 s (0.30 s).
 """
 
 from __future__ import annotations
@@ -254,9 +256,10 @@ V3_SETTLE_LOWERED_M = 0.02
 #: pybullet's contact solver iterations in the v3 worlds (v0-v2: 10; pybullet's default is
 #: 50). With the lowered rung, on the 727-trial lunar sample the outcomes that flip under a
 #: jittered start go from 14 at 10 iterations to 9 at 50, and the sample ran no slower
-#: (481 s against 589 s, back to back on 2 cores): a better-converged contact between a wheel
-#: and a boulder's face decides fewer grazing contacts by chance, and the rover comes to
-#: rest in fewer checks.
+#: (481 s against 589 s, back to back on 2 cores; why it is not slower was not measured): a
+#: better-converged contact between a wheel and a boulder's face decides fewer grazing
+#: contacts by chance (14 against 9 flips alone is within the sampling noise; the full
+#: collection's test trials repeat 99.0 %).
 V3_SOLVER_ITERATIONS = 50
 
 

@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 
 from locmap.errors import ConfigError
-from locmap.sim.registry import DemSpec, WorldSpec, spec_replace, world_spec
+from locmap.sim.registry import DemSpec, spec_replace, world_spec
 from locmap.sim.terrain import Terrain
 from locmap.sim.world import World
 from traversability.data.plan import TrialSpec, jitter_specs
@@ -29,18 +29,12 @@ def _plane_world(tmp_path, **overrides) -> World:
     c = (np.arange(n) + 0.5) * res - n * res / 2
     X, Y = np.meshgrid(c, c)
     np.save(tmp_path / "p.npy", SLOPE_X * X + SLOPE_Y * Y)
-    v2 = world_spec("tiny-v2")
-    spec = WorldSpec(
+    # tiny-v2's rover, rates and trial procedure on the plane (a DEM world has no rocks)
+    spec = spec_replace(
+        world_spec("tiny-v2"),
         id="plane-lowered",
         kind="dem",
         dem=DemSpec(path=str(tmp_path / "p.npy"), resolution_m=res),
-        rover=v2.rover,
-        physics_hz=v2.physics_hz,
-        settle_wait_s=v2.settle_wait_s,
-        blocked_after_s=v2.blocked_after_s,
-        settle_hz=v2.settle_hz,
-        settle_from_drop=v2.settle_from_drop,
-        settle_abandon=v2.settle_abandon,
         **overrides,
     )
     return World(Terrain(spec), region=(-4, 4, -4, 4), collision_resolution_m=res)
