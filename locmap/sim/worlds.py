@@ -302,3 +302,13 @@ def _demo_world() -> WorldSpec:
 
 
 register_world(_demo_world())
+# the demo world with v3's settle and solver: lunar-demo-v2's terrain and plan (its trials ship:
+# traversability/shipped/lunar-demo-v3.trials.h5; the demo itself stays on lunar-demo-v2 until
+# its published tables are remade on this one)
+register_world(
+    _v3(
+        "lunar-demo-v2",
+        "demo world: lunar-demo-v2 with the rover lowered onto the terrain first, "
+        "50 solver iterations",
+    )
+)

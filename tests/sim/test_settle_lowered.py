@@ -116,7 +116,7 @@ def test_the_option_is_validated_and_left_out_of_the_record_at_its_default():
         spec_replace(world_spec("tiny-v2"), settle_lowered_m=-1.0)
 
 
-@pytest.mark.parametrize("base", ["lunar", "tiny"])
+@pytest.mark.parametrize("base", ["lunar", "tiny", "lunar-demo"])
 def test_v3_is_v2_with_the_lowered_rung_and_more_solver_iterations(base):
     from locmap.sim.worlds import V3_SETTLE_LOWERED_M, V3_SOLVER_ITERATIONS
 
@@ -131,3 +131,23 @@ def test_v3_is_v2_with_the_lowered_rung_and_more_solver_iterations(base):
         solver_iterations=v2.solver_iterations,
     )
     assert same == v2
+
+
+def test_a_kept_world_settles_the_lowered_rover_as_a_fresh_one():
+    """pybullet keeps the last trial's contact manifolds across World.reset (restoreState).
+
+    A rover placed 2 cm above the ground met them at once: lunar-demo-v3's trial 998, run
+    after its cell-mate 992 in the same runner, settled 2.4 mm from where a fresh world put it
+    (the shipped sets allow 1 mm) and reached the end 0.075 s later. The lowered rung now
+    releases them first, so the trial no longer depends on what the process ran before.
+    """
+    from traversability.data.collection import plan_world
+    from traversability.data.trials import TrialRunner, run_trial
+
+    plan = {s.trial_id: s for s in plan_world("lunar-demo-v3")}
+    fresh = run_trial("lunar-demo-v3", plan[998])
+    for before in (992, 994):
+        runner = TrialRunner("lunar-demo-v3")
+        runner(plan[before])
+        assert runner(plan[998]).equals(fresh)
+        runner.close()

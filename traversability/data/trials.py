@@ -268,6 +268,12 @@ def _settle(w, spec: TrialSpec, params: TrialParams) -> float | None:
         w.set_physics_hz(None)
 
 
+#: Height above the footprint's highest ground (m) at which the lowered rung's collision pass
+#: runs: that of the ladder's first rung, where the rover's and the terrain's bounding boxes
+#: no longer overlap.
+_CLEAR_OF_CONTACTS_M = 6.5
+
+
 def _settle_ladder(w, spec: TrialSpec, params: TrialParams) -> float | None:
     pb, cl, body = w._p, w.client, w.rover.body
     steps = max(1, round(params.settle_check_s / w.dt))
@@ -301,6 +307,15 @@ def _settle_ladder(w, spec: TrialSpec, params: TrialParams) -> float | None:
     rungs += [("drop", h) for h in params.drop_heights_m]
     for kind, h in rungs:
         if kind == "lowered":
+            # Clear of the ground first, and one collision pass there: pybullet keeps the
+            # contact manifolds of the last trial across World.reset (restoreState), and a
+            # rover placed 2 cm above the ground meets them at once, so without this pass a
+            # start settled millimetres apart depending on which trial the process ran
+            # before (lunar-demo-v3's trial 998: 2.4 mm, outside the shipped sets' 1 mm).
+            # With the manifolds released, a kept world gives a fresh world's result, as
+            # the ladder's drops always did (tests/sim/test_settle_lowered.py).
+            w.teleport(spec.x, spec.y, spec.yaw, drop_height_m=_CLEAR_OF_CONTACTS_M)
+            pb.performCollisionDetection(physicsClientId=cl)
             z, roll, pitch = w.terrain_pose(spec.x, spec.y, spec.yaw, clearance_m=h)
             w.teleport(spec.x, spec.y, spec.yaw, z=z, roll=roll, pitch=pitch)
         else:

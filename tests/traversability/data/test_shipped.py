@@ -92,8 +92,13 @@ def test_strip_for_shipping_keeps_the_labels(shipped):
 @pytest.mark.parametrize(
     "world, n_trials, fail_low, fail_high",
     # issue 18's collections: lunar-v2 11.3 % of the driven trials fail, lunar-v3 11.0 %,
-    # mars-v2 0.5 %
-    [("lunar-v2", 8132, 0.08, 0.15), ("lunar-v3", 8132, 0.08, 0.15), ("mars-v2", 9188, 0.0, 0.02)],
+    # mars-v2 0.5 %; the demo world's v3 (the demo runs on lunar-demo-v2, above) 25.9 %
+    [
+        ("lunar-v2", 8132, 0.08, 0.15),
+        ("lunar-v3", 8132, 0.08, 0.15),
+        ("mars-v2", 9188, 0.0, 0.02),
+        ("lunar-demo-v3", 2176, 0.15, 0.40),
+    ],
 )
 def test_the_thesis_worlds_ship_their_whole_plan(world, n_trials, fail_low, fail_high):
     ts = read_trialset(shipped_trials_path(world))
