@@ -269,9 +269,9 @@ def _settle(w, spec: TrialSpec, params: TrialParams) -> float | None:
 
 
 #: Height above the footprint's highest ground (m) at which the lowered rung's collision pass
-#: runs: that of the ladder's first rung, where the rover's and the terrain's bounding boxes
-#: no longer overlap.
-_CLEAR_OF_CONTACTS_M = 6.5
+#: runs: the thesis ladder's first rung, where the rover's and the terrain's bounding boxes no
+#: longer overlap.
+_CLEAR_OF_CONTACTS_M = DROP_HEIGHTS_M[0]
 
 
 def _settle_ladder(w, spec: TrialSpec, params: TrialParams) -> float | None:
