@@ -524,8 +524,22 @@ class World:
         self.run_for(seconds)
         return self.rover_state()
 
+    def release_contacts(self, x: float, y: float, yaw: float, *, clear_m: float) -> None:
+        """Lift the rover ``clear_m`` above the ground at ``x, y`` and run one collision pass.
+
+        :meth:`reset` (pybullet's ``restoreState``) keeps the contact manifolds of whatever
+        ran before; a rover then placed next to the ground meets them at once and moves
+        differently from one in a fresh world. With the bounding boxes apart the pass
+        releases them. The rover stays lifted: place it after this.
+        """
+        self.teleport(x, y, yaw, drop_height_m=clear_m)
+        self._p.performCollisionDetection(physicsClientId=self.client)
+
     def reset(self) -> None:
-        """Back to the state right after construction (rover at ``start``, time 0)."""
+        """Back to the state right after construction (rover at ``start``, time 0).
+
+        Contact manifolds are kept (see :meth:`release_contacts`).
+        """
         self._p.restoreState(self._saved, physicsClientId=self.client)
         self.set_physics_hz(None)
         self.time_s = 0.0

@@ -31,9 +31,11 @@ as it was, so its collections and studies reproduce.
   5 cm and 0.9 deg further (median); and pybullet's contact solver at 50 iterations
   (:data:`V3_SOLVER_ITERATIONS`). On a 727-trial sample of the lunar plan (100 cells, a
   jittered repeat each) the outcomes that repeat go from 96.7 % (23 flips) to 98.1 % (14)
-  with the lowered rung and 98.8 % (9) with both. The full lunar-v3 collection: 11.0 % of the
-  8118 driven trials fail (84 % blocked; 14 starts never settled, lunar-v2: 133), and 99.0 % of
-  its 1624 test trials repeat (lunar-v2: 96.75 %), time noise 0.11 s (0.30 s).
+  with the lowered rung and 98.8 % (9) with both. The full lunar-v3 collection (made again
+  after the lowered rung learnt to release the last trial's contacts): 11.0 % of the 8117
+  driven trials fail (84 % blocked; 15 starts never settled, lunar-v2: 133), and over two
+  jittered repeats 98.9 % of its 1624 test trials repeat (lunar-v2, one repeat: 96.75 %),
+  time noise 0.11 s (0.30 s).
 """
 
 from __future__ import annotations
@@ -259,7 +261,7 @@ V3_SETTLE_LOWERED_M = 0.02
 #: (481 s against 589 s, back to back on 2 cores; why it is not slower was not measured): a
 #: better-converged contact between a wheel and a boulder's face decides fewer grazing
 #: contacts by chance (14 against 9 flips alone is within the sampling noise; the full
-#: collection's test trials repeat 99.0 %).
+#: collection's test trials repeat 98.9 % over two repeats).
 V3_SOLVER_ITERATIONS = 50
 
 

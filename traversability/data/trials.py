@@ -314,8 +314,7 @@ def _settle_ladder(w, spec: TrialSpec, params: TrialParams) -> float | None:
             # before (lunar-demo-v3's trial 998: 2.4 mm, outside the shipped sets' 1 mm).
             # With the manifolds released, a kept world gives a fresh world's result, as
             # the ladder's drops always did (tests/sim/test_settle_lowered.py).
-            w.teleport(spec.x, spec.y, spec.yaw, drop_height_m=_CLEAR_OF_CONTACTS_M)
-            pb.performCollisionDetection(physicsClientId=cl)
+            w.release_contacts(spec.x, spec.y, spec.yaw, clear_m=_CLEAR_OF_CONTACTS_M)
             z, roll, pitch = w.terrain_pose(spec.x, spec.y, spec.yaw, clearance_m=h)
             w.teleport(spec.x, spec.y, spec.yaw, z=z, roll=roll, pitch=pitch)
         else:
