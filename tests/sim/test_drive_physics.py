@@ -11,7 +11,7 @@ import math
 import numpy as np
 import pytest
 
-from locmap.sim.rover import RoverParams
+from locmap.sim.rover import Rover, RoverParams
 from locmap.sim.world import World
 from locmap.sim.worlds import EFFORT_ROVER, V1_PHYSICS_HZ
 from traversability.data.trials import TrialParams, _drive
@@ -130,3 +130,57 @@ def test_a_bad_blocked_time_is_refused(value):
 
     with pytest.raises(ConfigError, match="blocked_after_s"):
         TrialParams(blocked_after_s=value)
+
+
+def _drive_trace(tiny_world: World) -> tuple[bytes, int]:
+    """Pose and velocity bytes of every step of a turn, a straight run and a stop on tiny-v3's
+    rough ground; and how many steps computed the wheel set points again."""
+    import locmap.sim.rover as rover_module
+
+    calls = 0
+    steer = rover_module.four_wheel_steering
+
+    def counted(*args, **kwargs):
+        nonlocal calls
+        calls += 1
+        return steer(*args, **kwargs)
+
+    pb, c = tiny_world._p, tiny_world.client
+    out = []
+    rover_module.four_wheel_steering = counted
+    try:
+        tiny_world.teleport(-1.0, 0.0, 0.3)
+        for linear, yaw_rate, steps in ((1.0, 0.3, 240), (1.5, 0.0, 600), (0.0, 0.0, 300)):
+            tiny_world.rover.drive(linear, yaw_rate)
+            for _ in range(steps):
+                tiny_world.step(1)
+                pos, quat = pb.getBasePositionAndOrientation(
+                    tiny_world.rover.body, physicsClientId=c
+                )
+                lin, ang = pb.getBaseVelocity(tiny_world.rover.body, physicsClientId=c)
+                out.append(np.array([*pos, *quat, *lin, *ang]))
+    finally:
+        rover_module.four_wheel_steering = steer
+    return np.concatenate(out).tobytes(), calls
+
+
+def test_the_effort_drive_skips_an_unchanged_command_without_changing_the_physics(monkeypatch):
+    # Independent truth: the same drive with the shortcut turned off (the set points
+    # computed and sent again before every step, as before the shortcut existed).
+    def world():
+        return World("tiny-v3", region=(-5, 5, -5, 5), collision_resolution_m=0.05)
+
+    with world() as w:
+        fast, fast_calls = _drive_trace(w)
+    original = Rover.update
+
+    def full_update(self, dt):
+        self._ramp_sent = None  # never "the command sent last": the full path every step
+        original(self, dt)
+
+    monkeypatch.setattr(Rover, "update", full_update)
+    with world() as w:
+        full, full_calls = _drive_trace(w)
+    assert fast == full  # bit for bit
+    # the shortcut was taken: once the ramp holds, the set points are not recomputed
+    assert full_calls > 1000 and fast_calls < full_calls / 2
