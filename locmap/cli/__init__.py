@@ -280,10 +280,10 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser(
         "demo",
-        help="run the demo study (lunar-demo-v2, the true map and seven localizers, compact CNN, "
+        help="run the demo study (lunar-demo-v3, the true map and seven localizers, compact CNN, "
         "baselines, 95 %% intervals)",
         description="Run the demo study: the built-in study-demo (data/configs/study-demo.toml "
-        "spells it out) on lunar-demo-v2 with its shipped trials (a sample re-simulated first), "
+        "spells it out) on lunar-demo-v3 with its shipped trials (a sample re-simulated first), "
         "print its summary table, where the plots are and the headline: the CNN on the true map "
         "against the worst localizer's map, and the CNN's lead over the best baseline on the "
         "true map scored 5-fold. "

@@ -304,9 +304,10 @@ def _demo_world() -> WorldSpec:
 
 
 register_world(_demo_world())
-# the demo world with v3's settle and solver: lunar-demo-v2's terrain and plan (its trials ship:
-# traversability/shipped/lunar-demo-v3.trials.h5; the demo itself stays on lunar-demo-v2 until
-# its published tables are remade on this one)
+# the demo world with v3's settle and solver: lunar-demo-v2's terrain and plan, the world
+# `locmap demo` runs on since stop 39 (its trials ship:
+# traversability/shipped/lunar-demo-v3.trials.h5; lunar-demo-v2 stays registered and shipped,
+# and study-terrain-height still runs on it)
 register_world(
     _v3(
         "lunar-demo-v2",

@@ -231,7 +231,7 @@ class StudyConfig:
     """
 
     name: str = "study-demo"
-    worlds: tuple[str, ...] = ("lunar-demo-v2",)
+    worlds: tuple[str, ...] = ("lunar-demo-v3",)
     seeds: tuple[int, ...] = (0,)
     localizers: tuple[LocalizerSpec, ...] = DEMO_LOCALIZERS
     true_map: bool = True

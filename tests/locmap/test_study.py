@@ -420,7 +420,18 @@ def test_shipped_study_configs_resolve(name):
         # issue 19's comparison: the demo's exploration and map, the localizers that cannot
         # observe z, no nets; terrain-relative height on by default ("auto")
         demo = load_config(CONFIGS / "study-demo.toml", StudyConfig)
-        assert cfg.explore == demo.explore and cfg.map == demo.map and cfg.worlds == demo.worlds
+        assert cfg.explore == demo.explore and cfg.map == demo.map
+        # on the demo's terrain: lunar-demo-v2, the world it was published on, which the
+        # demo's lunar-demo-v3 changes only in the settle and the contact solver
+        from locmap.sim.registry import world_spec
+
+        (here,) = (world_spec(w) for w in cfg.worlds)
+        (there,) = (world_spec(w) for w in demo.worlds)
+        assert (here.id, there.id) == ("lunar-demo-v2", "lunar-demo-v3")
+        settle = {"id", "description", "settle_lowered_m", "solver_iterations"}
+        assert {k: v for k, v in vars(here).items() if k not in settle} == {
+            k: v for k, v in vars(there).items() if k not in settle
+        }
         assert not cfg.models and not cfg.true_map and len(cfg.seeds) == 3
         assert {"dead-reckoning", "rssi-epfpg"} <= {s.name for s in cfg.localizers}
         assert res.map.terrain_height == "auto"

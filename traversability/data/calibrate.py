@@ -1,11 +1,16 @@
 """Calibrating a world's labels on a random sample of its plan (before a full collection).
 
-``python -m traversability.data.calibrate WORLD [--cells 40] [--seed 0] [--repeats 1]``
+``python -m traversability.data.calibrate WORLD [--cells 40] [--seed 0] [--repeats 1] [--strips]``
 runs every heading of ``--cells`` random sample cells of the world's plan, then the same
 trials ``--repeats`` times from starts moved by less than a map can show (2.5 cm, 0.3 deg:
 :func:`~traversability.data.plan.jitter_specs`), and prints one JSON line: the failure mix,
 the failure rate of the driven trials (settle failures left out, as the strips do), the
 distribution of the successful times, and how often the repeats agree with the original.
+With ``--strips`` it also cuts the true strip of every driven trial (at its settled start pose)
+and reports how well each scalar thesis baseline (max-height, mean-height, roughness) tells the
+outcomes apart on the sample: its AUC and the accuracy of its best threshold on the sample
+itself (an upper bound for the baseline), beside always-traversable. A world meant to give a
+learned model a margin over the baselines needs failures these cues miss.
 It is what the v1 worlds were tuned with (docs/experiments.md, "Labels a map can predict");
 a full ``locmap collect`` then gives the numbers to publish.
 """
@@ -25,7 +30,7 @@ from locmap.arguments import nonnegative_int, positive_int, seed
 __all__ = ["calibrate_world"]
 
 
-def _run(world, specs, workers: int, params=None) -> list[tuple[str, float]]:
+def _run(world, specs, workers: int, params=None) -> list[tuple[str, float, tuple]]:
     from locmap.parallel import map_tasks
 
     # a cell's headings together in one chunk: the runner reuses the cell's local world
@@ -36,19 +41,48 @@ def _run(world, specs, workers: int, params=None) -> list[tuple[str, float]]:
     chunks = [[s for g in groups[i::workers] for s in g] for i in range(workers)]
     chunks = [c for c in chunks if c]
     results = map_tasks(_chunk, [(world, params, c) for c in chunks], workers=workers)
-    by_id = {tid: (fail, t) for part in results for tid, fail, t in part}
+    by_id = {tid: (fail, t, pose) for part in results for tid, fail, t, pose in part}
     return [by_id[s.trial_id] for s in specs]
 
 
-def _chunk(item) -> list[tuple[int, str, float]]:
+def _chunk(item) -> list[tuple[int, str, float, tuple]]:
     from traversability.data.trials import TrialRunner
 
     world, params, specs = item
     runner = TrialRunner(world, params)
     try:
-        return [(r.trial_id, r.fail_type, float(r.time_s)) for r in map(runner, specs)]
+        return [
+            (r.trial_id, r.fail_type, float(r.time_s), tuple(map(float, r.start_pose)))
+            for r in map(runner, specs)
+        ]
     finally:
         runner.close()
+
+
+#: The scalar baselines scored by ``strips=True`` (UPD is an MLP on three features: not a cue
+#: a threshold shows).
+STRIP_CUES = ("max-height", "mean-height", "roughness")
+
+
+def _cues(world, poses: np.ndarray, success: np.ndarray) -> dict:
+    """AUC and best-threshold accuracy of each of :data:`STRIP_CUES` on the true strips."""
+    from sklearn.metrics import roc_auc_score
+
+    from locmap.sim.terrain import get_terrain
+    from traversability.data.strips import cut_strips
+    from traversability.learn.baselines import ThresholdClassifier
+
+    strips = cut_strips(get_terrain(world).truth(), poses, "bilinear")
+    both = 0 < success.sum() < len(success)
+    out = {"always_traversable": round(float(success.mean()), 4)}
+    for cue in STRIP_CUES:
+        clf = ThresholdClassifier(cue).fit(strips, success)
+        auc = roc_auc_score(success, clf.decision_function(strips)) if both else None
+        out[cue] = {
+            "accuracy": round(clf.train_accuracy_, 4),
+            "auc": None if auc is None else round(float(auc), 3),
+        }
+    return out
 
 
 def calibrate_world(
@@ -59,6 +93,7 @@ def calibrate_world(
     repeats: int = 1,
     workers: int = 1,
     params=None,
+    strips: bool = False,
 ) -> dict:
     """The label statistics of a random sample of a world's plan (see the module docstring).
 
@@ -76,14 +111,17 @@ def calibrate_world(
         Processes.
     params : TrialParams, optional
         The trial procedure (default: the world's).
+    strips : bool
+        Also score the scalar baselines on the driven trials' true strips (``cues``).
 
     Returns
     -------
     dict
         ``trials``, ``mix`` (fail type -> count), ``driven``, ``driven_fail_rate``,
         ``time_mean_s`` / ``time_std_s`` / ``time_p5_s`` / ``time_p95_s`` of the successes,
-        ``agreement`` (fraction of driven trials whose success every repeat reproduces) and
-        ``wall_s``.
+        ``agreement`` (fraction of driven trials whose success every repeat reproduces),
+        ``wall_s`` (the trials) and, with ``strips``, ``cues``: ``always_traversable`` and per
+        baseline its ``auc`` (None with one class only) and best-threshold ``accuracy``.
     """
     from locmap.errors import InputError
     from traversability.data.collection import plan_world
@@ -101,10 +139,10 @@ def calibrate_world(
     for k in range(repeats):
         moved = jitter_specs(sample, xy_m=0.025, yaw_deg=0.3, seed=100 + k)
         runs.append(_run(world, moved, workers, params))
-    fails = [f for f, _ in runs[0]]
+    fails = [f for f, _, _ in runs[0]]
     driven = np.array([f != "settle_failed" for f in fails])
-    times = np.array([t for f, t in runs[0] if f == "none"])
-    success = np.array([[f == "none" for f, _ in run] for run in runs])
+    times = np.array([t for f, t, _ in runs[0] if f == "none"])
+    success = np.array([[f == "none" for f, _, _ in run] for run in runs])
     stats = {
         "trials": len(sample),
         "mix": dict(sorted(Counter(fails).items())),
@@ -124,6 +162,9 @@ def calibrate_world(
         ("time_p95_s", lambda v: np.percentile(v, 95)),
     ):
         stats[name] = round(float(value(times)), 3) if times.size else None
+    if strips and driven.any():
+        poses = np.array([pose for _, _, pose in runs[0]])[driven]
+        stats["cues"] = _cues(world, poses, success[0][driven])
     return stats
 
 
@@ -142,6 +183,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--repeats", type=nonnegative_int, default=1, help="jittered re-runs")
     parser.add_argument("--workers", type=positive_int, default=1, help="processes (1)")
     parser.add_argument(
+        "--strips",
+        action="store_true",
+        help="also score the scalar baselines on the driven trials' true strips",
+    )
+    parser.add_argument(
         "--param", action="append", metavar="KEY=VALUE", help="a TrialParams field (repeatable)"
     )
     args = parser.parse_args(argv)
@@ -157,6 +203,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             repeats=args.repeats,
             workers=args.workers,
             params=params,
+            strips=args.strips,
         )
     except LocmapError as exc:
         print(f"{parser.prog}: error: {exc}", file=sys.stderr)

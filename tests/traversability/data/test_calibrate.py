@@ -28,3 +28,28 @@ def test_a_sample_of_the_tiny_v1_plan(capsys):
 def test_bad_arguments_are_one_line(argv, capsys):
     assert main(argv) == 2
     assert len(capsys.readouterr().err.strip().splitlines()) == 1
+
+
+def test_the_cues_of_flat_ground_tell_nothing():
+    # closed form: on flat ground every cue is the same for every strip, so each baseline's
+    # AUC is 0.5 and its best threshold answers the majority class
+    import numpy as np
+
+    from traversability.data.calibrate import STRIP_CUES, _cues
+
+    poses = np.array([[x, y, yaw] for x in (-1.0, 0.0, 1.0) for y in (-0.5, 0.5) for yaw in (0, 1)])
+    success = np.arange(len(poses)) % 3 != 0  # 8 of 12 "traversable"
+    cues = _cues("flat-v0", poses, success)
+    assert cues["always_traversable"] == round(8 / 12, 4)
+    for cue in STRIP_CUES:
+        assert cues[cue] == {"accuracy": round(8 / 12, 4), "auc": 0.5}
+
+
+def test_a_sample_with_strips_scores_every_scalar_baseline():
+    stats = calibrate_world("tiny-v1", cells=2, seed=1, repeats=0, strips=True)
+    cues = stats["cues"]
+    assert set(cues) == {"always_traversable", "max-height", "mean-height", "roughness"}
+    for cue in ("max-height", "mean-height", "roughness"):
+        # a threshold below every strip is always-traversable: the best one is no worse
+        assert cues["always_traversable"] <= cues[cue]["accuracy"] <= 1.0
+        assert cues[cue]["auc"] is None or 0.0 <= cues[cue]["auc"] <= 1.0

@@ -16,7 +16,7 @@ from traversability.data.shipped import (
 )
 from traversability.data.trialset_io import read_trialset, write_trialset
 
-DEMO = "lunar-demo-v2"
+DEMO = "lunar-demo-v3"  # the world `locmap demo` runs on
 
 
 @pytest.fixture(scope="module")
@@ -92,12 +92,13 @@ def test_strip_for_shipping_keeps_the_labels(shipped):
 @pytest.mark.parametrize(
     "world, n_trials, fail_low, fail_high",
     # issue 18's collections: lunar-v2 11.3 % of the driven trials fail, lunar-v3 11.0 %,
-    # mars-v2 0.5 %; the demo world's v3 (the demo runs on lunar-demo-v2, above) 25.9 %
+    # mars-v2 0.5 %; the demo world before v3's settle (the demo runs on lunar-demo-v3, above)
+    # 26.2 %
     [
         ("lunar-v2", 8132, 0.08, 0.15),
         ("lunar-v3", 8132, 0.08, 0.15),
         ("mars-v2", 9188, 0.0, 0.02),
-        ("lunar-demo-v3", 2176, 0.15, 0.40),
+        ("lunar-demo-v2", 2176, 0.15, 0.40),
     ],
 )
 def test_the_thesis_worlds_ship_their_whole_plan(world, n_trials, fail_low, fail_high):
