@@ -36,6 +36,9 @@ as it was, so its collections and studies reproduce.
   driven trials fail (84 % blocked; 15 starts never settled, lunar-v2: 133), and over two
   jittered repeats 98.9 % of its 1624 test trials repeat (lunar-v2, one repeat: 96.75 %),
   time noise 0.11 s (0.30 s).
+- **v4** (lunar-v4): v3's drive, settle and solver on a terrain with steeper crater walls and
+  two thirds of the boulders (:data:`V4_LUNAR_TERRAIN`): fewer failures that the roughness
+  indicator sees, more that a slope shows (docs/experiments.md, "lunar-v4").
 """
 
 from __future__ import annotations
@@ -61,6 +64,7 @@ __all__ = [
     "V2_SETTLE_HZ",
     "V3_SETTLE_LOWERED_M",
     "V3_SOLVER_ITERATIONS",
+    "V4_LUNAR_TERRAIN",
 ]
 
 #: The v1 rover: the scout's geometry and masses with an effort-limited drive. Each value
@@ -278,6 +282,36 @@ def _v3(v2_id: str, description: str) -> WorldSpec:
 _V3_TEXT = "v3: v2 with the rover lowered onto the terrain first, 50 solver iterations"
 register_world(_v3("lunar-v2", f"thesis lunar world, {_V3_TEXT}"))
 register_world(_v3("tiny-v2", f"test world, {_V3_TEXT}"))
+
+#: The lunar-v4 terrain: lunar-v3's drive, settle and solver with craters whose walls decide
+#: outcomes and two thirds of the boulders. In v0-v3 the depth/diameter ratio grows from 0.10
+#: (1 m craters) to 0.21 (30 m; the fresh simple crater's 0.2): walls the effort drive climbs
+#: (25 deg at half speed), so 84 % of lunar-v3's failures are boulders, which the roughness
+#: indicator sees (AUC 0.95 on a 60-cell sample, 4.4 points over always-traversable; the
+#: thesis's best baseline was 2.6 over). Here it grows from 0.20 to 0.35, deeper than an
+#: average lunar crater (steeper than the Moon, on purpose: the walls are the obstacle the
+#: issue asks for), and the boulders' density coefficient is 0.002 (v1-v3: 0.003). On the
+#: same 60-cell sample (``python -m traversability.data.calibrate lunar-v4 --cells 60
+#: --repeats 1 --strips --workers 2``): 11.7 % of the 419 driven trials fail (35 blocked, 9
+#: overturned, 5 lateral), 98.8 % of the outcomes repeat under the 2.5 cm / 0.3 deg jitter
+#: (lunar-v3's 727-trial sample: 98.8 %), and roughness scores AUC 0.886, 1.4 points over
+#: always-traversable (best threshold on the sample itself): failures a slope, not a
+#: roughness, shows. The full collection fails more than the sample: 16.2 % of the 7969
+#: driven trials [15.4, 17.0] (69 % blocked, 15 % overturned, 16 % lateral; 163 starts never
+#: settled), above the 8-15 % target; 40 min 31 s on 2 cores (docs/experiments.md).
+V4_LUNAR_TERRAIN = {
+    "craters.depth_ratio_min": 0.20,
+    "craters.depth_ratio_max": 0.35,
+    "rocks.density_coefficient": 0.002,
+}
+register_world(
+    _next_version(
+        "lunar-v3",
+        4,
+        "thesis lunar world, v4: v3 with steeper crater walls and two thirds of the boulders",
+        **V4_LUNAR_TERRAIN,
+    )
+)
 
 #: The demo world's boulders: twice lunar-v1's density coefficient (V1_LUNAR_ROCKS), the same
 #: size law. Measured on lunar-small-v2's 536 starts (4 m cells): 0.003 leaves 8.4 % of them

@@ -151,3 +151,17 @@ def test_a_kept_world_settles_the_lowered_rover_as_a_fresh_one():
         runner(plan[before])
         assert runner(plan[998]).equals(fresh)
         runner.close()
+
+
+def test_v4_is_v3_with_steeper_craters_and_fewer_boulders():
+    from locmap.sim.worlds import V4_LUNAR_TERRAIN
+
+    v3, v4 = world_spec("lunar-v3"), world_spec("lunar-v4")
+    assert (v4.craters.depth_ratio_min, v4.craters.depth_ratio_max) == (0.20, 0.35)
+    assert v4.rocks.density_coefficient < v3.rocks.density_coefficient
+    back = {
+        k: getattr(v3.craters if k.startswith("craters.") else v3.rocks, k.split(".")[1])
+        for k in V4_LUNAR_TERRAIN
+    }
+    same = spec_replace(v4, id=v3.id, description=v3.description, **back)
+    assert same == v3  # the drive, the settle, the solver and the rest of the terrain are v3's
