@@ -298,7 +298,9 @@ register_world(_v3("tiny-v2", f"test world, {_V3_TEXT}"))
 #: always-traversable (best threshold on the sample itself): failures a slope, not a
 #: roughness, shows. The full collection fails more than the sample: 16.2 % of the 7969
 #: driven trials [15.4, 17.0] (69 % blocked, 15 % overturned, 16 % lateral; 163 starts never
-#: settled), above the 8-15 % target; 40 min 31 s on 2 cores (docs/experiments.md).
+#: settled), above the 8-15 % target; 40 min 31 s on 2 cores. On its true map the compact CNN
+#: leads every baseline by 5.1 points and 0.054 AUC (stratified split; region split 3.4 and
+#: 0.055), and 98.9 % of its test outcomes repeat (docs/experiments.md, "lunar-v4").
 V4_LUNAR_TERRAIN = {
     "craters.depth_ratio_min": 0.20,
     "craters.depth_ratio_max": 0.35,
