@@ -39,6 +39,9 @@ as it was, so its collections and studies reproduce.
 - **v4** (lunar-v4): v3's drive, settle and solver on a terrain with steeper crater walls and
   two thirds of the boulders (:data:`V4_LUNAR_TERRAIN`): fewer failures that the roughness
   indicator sees, more that a slope shows (docs/experiments.md, "lunar-v4").
+- **v5** (lunar-v5): lunar-v4 with the largest craters' walls less steep (depth/diameter up
+  to 0.28 instead of 0.35, :data:`V5_LUNAR_TERRAIN`), for a failure rate inside the issue's
+  8-15 % (docs/experiments.md, "lunar-v5").
 """
 
 from __future__ import annotations
@@ -65,6 +68,7 @@ __all__ = [
     "V3_SETTLE_LOWERED_M",
     "V3_SOLVER_ITERATIONS",
     "V4_LUNAR_TERRAIN",
+    "V5_LUNAR_TERRAIN",
 ]
 
 #: The v1 rover: the scout's geometry and masses with an effort-limited drive. Each value
@@ -312,6 +316,26 @@ register_world(
         4,
         "thesis lunar world, v4: v3 with steeper crater walls and two thirds of the boulders",
         **V4_LUNAR_TERRAIN,
+    )
+)
+
+#: The lunar-v5 terrain: lunar-v4 with crater walls a little less steep, depth/diameter 0.20-0.28
+#: instead of 0.20-0.35 (the boulders as lunar-v4's). lunar-v4's full collection fails 16.2 %
+#: of its driven trials, above the issue's 8-15 % (the thesis: 9.1 %). Calibrated on a 200-cell
+#: sample (``python -m traversability.data.calibrate``'s draw with ``--seed 1 --cells 200``):
+#: lunar-v4's own collection fails 15.2 % of that sample's trials against 16.2 % of all, and
+#: walls of 0.20-0.30 fail 13.4 % of it (1463 driven; 128 blocked, 24 overturned, 44
+#: lateral), about 14.3 % of a whole collection by the same ratio: too near the target's
+#: edge, so the walls stop at 0.28. The full collection fails 13.8 % of its 8050 driven
+#: trials [13.1, 14.6] (72 % blocked, 8 % overturned, 20 % lateral; 82 starts never settled),
+#: inside the target; its trials ship (docs/experiments.md, "lunar-v5").
+V5_LUNAR_TERRAIN = {**V4_LUNAR_TERRAIN, "craters.depth_ratio_max": 0.28}
+register_world(
+    _next_version(
+        "lunar-v4",
+        5,
+        "thesis lunar world, v5: v4 with crater walls 0.20-0.28 deep over diameter",
+        **{"craters.depth_ratio_max": V5_LUNAR_TERRAIN["craters.depth_ratio_max"]},
     )
 )
 

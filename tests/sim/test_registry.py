@@ -28,7 +28,7 @@ def scratch_world():
 def test_worlds_live_in_a_versioned_registry():
     assert isinstance(WORLDS, Registry) and WORLDS.versioned
     assert available_worlds() == WORLDS.names()
-    assert WORLDS.versions("lunar") == ["lunar-v0", "lunar-v1", "lunar-v2", "lunar-v3", "lunar-v4"]
+    assert WORLDS.versions("lunar") == [f"lunar-v{v}" for v in range(6)]
     assert WORLDS.versions("lunar-demo") == ["lunar-demo-v2", "lunar-demo-v3"]
     v0, v1 = world_spec("lunar-v0"), world_spec("lunar-v1")
     assert (v0.rover.drive_model, v1.rover.drive_model) == ("velocity", "effort")

@@ -165,3 +165,14 @@ def test_v4_is_v3_with_steeper_craters_and_fewer_boulders():
     }
     same = spec_replace(v4, id=v3.id, description=v3.description, **back)
     assert same == v3  # the drive, the settle, the solver and the rest of the terrain are v3's
+
+
+def test_v5_is_v4_with_shallower_large_craters():
+    from locmap.sim.worlds import V4_LUNAR_TERRAIN, V5_LUNAR_TERRAIN
+
+    v4, v5 = world_spec("lunar-v4"), world_spec("lunar-v5")
+    assert (v5.craters.depth_ratio_min, v5.craters.depth_ratio_max) == (0.20, 0.28)
+    assert V5_LUNAR_TERRAIN == {**V4_LUNAR_TERRAIN, "craters.depth_ratio_max": 0.28}
+    assert v5.rocks == v4.rocks and v5.seed == v4.seed and v5.rover == v4.rover
+    back = spec_replace(v5, id=v4.id, description=v4.description, **V4_LUNAR_TERRAIN)
+    assert back == v4  # only the steepest walls change

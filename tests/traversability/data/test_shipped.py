@@ -92,11 +92,12 @@ def test_strip_for_shipping_keeps_the_labels(shipped):
 @pytest.mark.parametrize(
     "world, n_trials, fail_low, fail_high",
     # issue 18's collections: lunar-v2 11.3 % of the driven trials fail, lunar-v3 11.0 %,
-    # mars-v2 0.5 %; the demo world before v3's settle (the demo runs on lunar-demo-v3, above)
-    # 26.2 %
+    # lunar-v5 13.8 %, mars-v2 0.5 %; the demo world before v3's settle (the demo runs on
+    # lunar-demo-v3, above) 26.2 %
     [
         ("lunar-v2", 8132, 0.08, 0.15),
         ("lunar-v3", 8132, 0.08, 0.15),
+        ("lunar-v5", 8132, 0.08, 0.15),
         ("mars-v2", 9188, 0.0, 0.02),
         ("lunar-demo-v2", 2176, 0.15, 0.40),
     ],
