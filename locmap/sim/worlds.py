@@ -328,7 +328,8 @@ register_world(
 #: lateral), about 14.3 % of a whole collection by the same ratio: too near the target's
 #: edge, so the walls stop at 0.28. The full collection fails 13.8 % of its 8050 driven
 #: trials [13.1, 14.6] (72 % blocked, 8 % overturned, 20 % lateral; 82 starts never settled),
-#: inside the target; its trials ship (docs/experiments.md, "lunar-v5").
+#: inside the target; its trials ship. Over two jittered repeats 98.7 % of its 1610 test
+#: outcomes repeat (docs/experiments.md, "lunar-v5").
 V5_LUNAR_TERRAIN = {**V4_LUNAR_TERRAIN, "craters.depth_ratio_max": 0.28}
 register_world(
     _next_version(
