@@ -12,7 +12,10 @@ outcomes apart on the sample: its AUC and the accuracy of its best threshold on 
 itself (an upper bound for the baseline), beside always-traversable. A world meant to give a
 learned model a margin over the baselines needs failures these cues miss.
 It is what the v1 worlds were tuned with (docs/experiments.md, "Labels a map can predict");
-a full ``locmap collect`` then gives the numbers to publish.
+a full ``locmap collect`` then gives the numbers to publish. ``--set KEY=VALUE`` tries a
+changed world without registering it (``--set craters.depth_ratio_max=0.28``: how lunar-v5's
+walls were chosen). A sample is a sample: lunar-v4's 60-cell draw said 11.7 % where its whole
+plan fails 16.2 %; draw 150 cells or more before registering a world.
 """
 
 from __future__ import annotations
@@ -190,14 +193,27 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument(
         "--param", action="append", metavar="KEY=VALUE", help="a TrialParams field (repeatable)"
     )
+    parser.add_argument(
+        "--set",
+        action="append",
+        metavar="KEY=VALUE",
+        help="a world field to try, dotted for tables, e.g. craters.depth_ratio_max=0.28 "
+        "(repeatable; the sample runs on the world so changed, id WORLD-calibrate)",
+    )
     args = parser.parse_args(argv)
     try:
-        from locmap.config import from_dict, parse_params
+        from locmap.config import from_dict, parse_override, parse_params
+        from locmap.sim.registry import spec_replace, world_spec
         from traversability.data.trials import TrialParams
 
         params = from_dict(TrialParams, parse_params(args.param), source="--param")
+        world = args.world
+        changed = dict(parse_override(item) for item in args.set or ())
+        if changed:
+            base = world_spec(world)
+            world = spec_replace(base, id=f"{base.id}-calibrate", **changed)
         stats = calibrate_world(
-            args.world,
+            world,
             cells=args.cells,
             seed=args.seed,
             repeats=args.repeats,
@@ -208,7 +224,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     except LocmapError as exc:
         print(f"{parser.prog}: error: {exc}", file=sys.stderr)
         return 2
-    print(json.dumps({"world": str(args.world), **stats}))
+    print(json.dumps({"world": str(args.world), "set": changed, **stats}))
     return 0
 
 

@@ -24,7 +24,35 @@ def test_a_sample_of_the_tiny_v1_plan(capsys):
     assert again["mix"] == stats["mix"] and again["agreement"] is None
 
 
-@pytest.mark.parametrize("argv", [["tiny-v1", "--cells", "10000"], ["no-such-v0"]])
+def test_set_runs_the_sample_on_a_changed_world(capsys):
+    from locmap.sim.registry import spec_replace, world_spec
+
+    weak = {"rover.max_wheel_torque_nm": 0.5}  # 22 N*m in tiny-v1: the rover barely moves
+    assert (
+        main(
+            ["tiny-v1", "--cells", "1", "--repeats", "0", "--set", "rover.max_wheel_torque_nm=0.5"]
+        )
+        == 0
+    )
+    got = json.loads(capsys.readouterr().out)
+    assert got["set"] == weak
+    spec = spec_replace(world_spec("tiny-v1"), id="tiny-v1-calibrate", **weak)
+    expected = calibrate_world(spec, cells=1, seed=0, repeats=0)
+    assert got["mix"] == expected["mix"] and got["time_mean_s"] == expected["time_mean_s"]
+    plain = calibrate_world("tiny-v1", cells=1, seed=0, repeats=0)
+    assert plain["driven_fail_rate"] == 0.0 < got["driven_fail_rate"]
+    assert got["time_mean_s"] > plain["time_mean_s"] + 2.0
+
+
+@pytest.mark.parametrize(
+    "argv",
+    [
+        ["tiny-v1", "--cells", "10000"],
+        ["no-such-v0"],
+        ["tiny-v1", "--set", "rover.no_such_field=1"],
+        ["tiny-v1", "--set", "rover.max_wheel_torque_nm=-1"],
+    ],
+)
 def test_bad_arguments_are_one_line(argv, capsys):
     assert main(argv) == 2
     assert len(capsys.readouterr().err.strip().splitlines()) == 1
