@@ -333,10 +333,10 @@ register_world(
 V5_LUNAR_TERRAIN = {**V4_LUNAR_TERRAIN, "craters.depth_ratio_max": 0.28}
 register_world(
     _next_version(
-        "lunar-v4",
+        "lunar-v3",
         5,
         "thesis lunar world, v5: v4 with crater walls 0.20-0.28 deep over diameter",
-        **{"craters.depth_ratio_max": V5_LUNAR_TERRAIN["craters.depth_ratio_max"]},
+        **V5_LUNAR_TERRAIN,
     )
 )
 

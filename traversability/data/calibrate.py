@@ -13,9 +13,10 @@ itself (an upper bound for the baseline), beside always-traversable. A world mea
 learned model a margin over the baselines needs failures these cues miss.
 It is what the v1 worlds were tuned with (docs/experiments.md, "Labels a map can predict");
 a full ``locmap collect`` then gives the numbers to publish. ``--set KEY=VALUE`` tries a
-changed world without registering it (``--set craters.depth_ratio_max=0.28``: how lunar-v5's
-walls were chosen). A sample is a sample: lunar-v4's 60-cell draw said 11.7 % where its whole
-plan fails 16.2 %; draw 150 cells or more before registering a world.
+changed world without registering it (``lunar-v4 --set craters.depth_ratio_max=0.30`` is the
+candidate lunar-v5's walls were weighed on). A sample is a sample: lunar-v4's 60-cell draw
+said 11.7 % where its whole plan fails 16.2 %; draw 150 cells or more before registering a
+world.
 """
 
 from __future__ import annotations
